@@ -44,13 +44,13 @@ from numpy.typing import ArrayLike, NDArray
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.kernels import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS, run_in_blocks
 from puma_env.observation import OBS_SIZE, split_observation
+from puma_env.typing import FloatArray
 
 __all__ = ["BACKENDS", "DEFAULT_DT", "GROUPS", "BatchPolicy", "BatchedPolicy", "Controller",
            "FloatArray", "Gains", "Law", "Policy", "PositiveJointGains", "Presentation",
            "available", "import_plugins", "in_group", "is_batched", "make", "per_joint",
            "presentation", "real_number", "register", "sig", "threads_for"]
 
-FloatArray = NDArray[np.float64]
 DEFAULT_DT = 1e-3  # s, the env's default step
 #: Where a controller's law runs: ``"auto"`` compiled when possible, else numpy.
 BACKENDS = ("auto", "numba", "numpy")

@@ -48,8 +48,7 @@ from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 TypeReduction = Literal["bmm", "nie-tan", "karnik-mendel", "type1"]
 

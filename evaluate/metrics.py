@@ -35,8 +35,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 try:
     _trapezoid = np.trapezoid

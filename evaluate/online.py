@@ -28,8 +28,7 @@ from numpy.typing import NDArray
 
 from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, FaultMetrics
 from puma_env.kernels import jit_kernel
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 # Columns of the per-joint sums, shape (N, 3, SUM_SIZE).
 IAE, ISE, IATE, ISV, TOTAL_VARIATION, PEAK, ABS_ERROR, TORQUE = range(8)

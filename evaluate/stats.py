@@ -31,8 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 BOOTSTRAP_BATCH_ELEMENTS = 2**20
 """Resamples are drawn in batches of about this many episode indices (8 MB of counts)."""

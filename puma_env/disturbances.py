@@ -11,8 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from puma_env import validation
 from puma_env.validation import MAX_TORQUE
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 #: Fastest disturbance component (rad/s), 1600 times the paper's 100 Hz; with times up to
 #: 1e6 s the sine's argument stays far from overflow.

@@ -28,8 +28,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the paper's g = [0, 0, 9.81] (eq. 2)
 

@@ -21,8 +21,8 @@ from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE
 from puma_env.plant import arm_derivative
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
+from puma_env.typing import FloatArray
 
-FloatArray = NDArray[np.float64]
 BACKENDS = ("auto", "numba", "numpy")
 #: Largest reward weight: with the largest errors a run can have, the cost stays finite.
 MAX_REWARD_WEIGHT = 1e6

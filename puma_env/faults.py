@@ -32,8 +32,7 @@ from numpy.typing import NDArray
 from puma_env import validation
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.validation import MAX_TIME, MAX_TORQUE
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 #: Tolerance (s) on onset and end times, so an onset at 2 s is active at step 2000 of 1 ms
 #: despite floating-point rounding of the step time.

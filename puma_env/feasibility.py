@@ -49,7 +49,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from puma_env import kernels
 from puma_env.disturbances import Disturbance
@@ -58,8 +57,7 @@ from puma_env.faults import LockInPlace, fault_is_active, faulty_torque
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import Scenario
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 #: Disturbance components up to this angular frequency (rad/s) are cancelled by the ideal
 #: controller of :func:`feasibility`: the design bandwidth of the baselines

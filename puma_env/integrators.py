@@ -9,10 +9,9 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from puma_env.typing import FloatArray
 
-FloatArray = NDArray[np.float64]
 Derivative = Callable[[float, FloatArray], FloatArray]
 
 

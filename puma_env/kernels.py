@@ -39,13 +39,12 @@ from puma_env import dynamics, reference
 from puma_env import faults as fault_models
 from puma_env.faults import FAULT_KINDS, LOCK_IN_PLACE
 from puma_env.scenario import Scenario
+from puma_env.typing import FloatArray
 
 try:  # numba is a dependency, but optional at run time: without it the kernels run as plain Python
     import numba
 except ImportError:  # pragma: no cover - exercised in a subprocess by tests/test_fast.py
     numba = None
-
-FloatArray = NDArray[np.float64]
 
 #: Whether the kernels are compiled (numba importable and not disabled).
 NUMBA_AVAILABLE = numba is not None and not numba.config.DISABLE_JIT

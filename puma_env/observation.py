@@ -17,8 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 OBS_SIZE = 15
 # Bounds of the observation (its entries are clipped to them); the first two are also the

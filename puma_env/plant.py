@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from puma_env.disturbances import Disturbance
 from puma_env.dynamics import ArmModel
 from puma_env.integrators import Derivative
 from puma_env.payload import PayloadSchedule
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 
 def arm_derivative(model: ArmModel, payload: PayloadSchedule, disturbance: Disturbance,

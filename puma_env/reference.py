@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 
 def cycloid(start, travel, t_final, t):

@@ -16,7 +16,7 @@ from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 from puma_env.validation import MAX_TIME, MAX_TORQUE
 
-Vector3 = tuple[float, float, float]
+from puma_env.typing import Vector3
 
 # Bounds of the scenario's own fields; docs/paper-scenario.md gives the reasons.
 #: Range of the control step dt (s).

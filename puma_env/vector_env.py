@@ -19,8 +19,7 @@ from puma_env.env import (RewardWeights, apply_overrides, observation_space, req
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
-
-FloatArray = NDArray[np.float64]
+from puma_env.typing import FloatArray
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
 PARALLEL_MIN_ENVS = kernels.PARALLEL_MIN_ROWS
