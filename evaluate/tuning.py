@@ -63,7 +63,8 @@ from evaluate.harness import EpisodeResult, EpisodeTask
 from evaluate.runner import run_tasks
 from evaluate.tables import label
 from puma_env import scenarios
-from puma_env.faults import BiasFault, SensorNoise
+from puma_env.faults import BiasFault
+from puma_env.sensors import SensorNoise
 from puma_env.scenario import Scenario
 
 #: Controllers tuned by default: the classical ones of the benchmark's table.

@@ -14,10 +14,9 @@ from numpy.typing import NDArray
 
 from puma_env import kernels, scenarios, validation
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
-from puma_env.faults import ActuatorState, actuator_torque
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
-                                  OBS_SIZE, build_observation)
+                                  OBS_SIZE)
 from puma_env.plant import arm_derivative
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
@@ -138,7 +137,18 @@ class PumaFaultyEnv(gym.Env):
     | 9-11  | reference rates q_d'                 | -50     | 50     | rad/s   |
     | 12-14 | reference accelerations q_d''        | -1000   | 1000   | rad/s^2 |
 
-    Measured values carry the scenario's sensor noise (none by default).
+    Measured values are what the scenario's sensors give (``docs/faults.md``): by default the
+    true state; with the scenario's options, quantized, filtered, delayed, noisy or faulty.
+
+    ## Info
+
+    Ground truth, for logging and evaluation; a controller must not read it. ``time``,
+    ``q``, ``qd`` (the true state), ``q_measured``, ``qd_measured`` (what the observation
+    holds), ``tracking_error`` (true, q_d - q), ``payload_mass``, and the torques of the step
+    just taken (which started at ``step_start_time``): ``torque_command``, ``torque_applied``
+    (saturated), ``torque_actuator`` (after the drive's lag and rate limit),
+    ``torque_delivered`` (after the actuator faults), ``fault_torque`` (their difference),
+    ``disturbance``; and ``diverged``.
 
     ## Rewards
 
@@ -175,7 +185,8 @@ class PumaFaultyEnv(gym.Env):
 
     ``backend="auto"`` steps with the compiled kernels of :mod:`puma_env.kernels` when numba
     is installed (a dependency; optional at run time), the model is ``"akb1986"`` and the integrator ``"rk4"``,
-    and with the numpy path otherwise; the two agree to 1e-12. ``gymnasium.make_vec`` gives
+    and with the numpy path otherwise. The two run the same step (:mod:`puma_env.kernels`)
+    but for the integration, and agree to 1e-12. ``gymnasium.make_vec`` gives
     the native batched :class:`puma_env.vector_env.PumaFaultyVectorEnv`.
 
     Every argument and every field of the scenario is checked when it is given (a scenario
@@ -193,7 +204,9 @@ class PumaFaultyEnv(gym.Env):
     ## Version History
 
     * v0: initial release; later the `backend` argument and the native vector env, with the
-      same results, and bad input refused at the door with transactional resets.
+      same results, and bad input refused at the door with transactional resets; then sensor
+      faults, measurement and drive options (off by default: the same results without them)
+      and the info keys ``q_measured``, ``qd_measured``, ``torque_actuator``.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -228,6 +241,7 @@ class PumaFaultyEnv(gym.Env):
         # The arm's state lives in this batch of one, for both backends.
         self._arms = kernels.ArmBatch(1, self.observation_space.high,
                                       astuple(self.reward_weights))
+        self._x = self._arms.x[0]  # the true state [q, q'], a view updated in place
         self._renderer = None
         self._start(scenario)
 
@@ -239,25 +253,18 @@ class PumaFaultyEnv(gym.Env):
             scenario = source if isinstance(source, Scenario) else source(rng)
             return apply_overrides(scenario, self._dt_override, self._torque_limit_override)
 
-    def _start(self, scenario: Scenario) -> None:
-        """Put the arm at rest at the start of ``scenario``.
+    def _start(self, scenario: Scenario) -> FloatArray:
+        """Put the arm at rest at the start of ``scenario``; returns the reset output row.
 
-        Either raises before changing anything (a fault kind the compiled step cannot run:
-        :meth:`kernels.ArmBatch.load` refuses it before writing) or starts the episode.
+        Either raises before changing anything (:meth:`kernels.ArmBatch.load` checks before it
+        writes) or starts the episode.
         """
-        arms = self._arms
-        if self._compiled:
-            arms.load(0, scenario)
+        out = np.zeros((1, kernels.OUT_SIZE))
+        self._arms.load(0, scenario)
+        self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
-        self._reference = scenario.reference
-        self._torque_limit = np.asarray(scenario.torque_limit, dtype=np.float64)
-        arms.x[0] = np.concatenate([scenario.q0, np.zeros(3)])
-        arms.steps[0] = 0
-        arms.held[0] = 0.0
-        arms.locked[0] = False
-        self._x = arms.x[0]  # views, updated in place by either backend
-        self._actuators = ActuatorState(arms.held[0], arms.locked[0])
         self._wrist_path: list[FloatArray] = []
+        return out[0]
 
     @property
     def time(self) -> float:
@@ -285,7 +292,7 @@ class PumaFaultyEnv(gym.Env):
             scenario = self._draw(source, self.np_random)
             with validation.within("scenario"):
                 require_torque_limit(scenario, self.action_space.high)
-            self._start(scenario)
+            row = self._start(scenario)
         except BaseException:  # undo the seeding, whatever stopped the reset, and re-raise
             generator, self._np_random_seed, state = saved_rng
             self._np_random = generator
@@ -293,9 +300,8 @@ class PumaFaultyEnv(gym.Env):
                 generator.bit_generator.state = state
             raise
         self._scenario_source = source
-        zero = np.zeros(3)
-        obs = self._observe(self._reference(0.0))
-        return obs, self._info(zero, zero, zero, zero, diverged=False)
+        obs, info = self._read(row)
+        return obs, info
 
     def step(self, action: Any) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
         command = np.asarray(action, dtype=np.float64)
@@ -303,90 +309,42 @@ class PumaFaultyEnv(gym.Env):
             raise ValueError(f"action must have shape (3,) (joint torques in N m), got {command.shape}")
         if not all(map(math.isfinite, command.tolist())):
             raise ValueError(f"action must be finite, got {command.tolist()} (NaN or inf torque)")
-        if self._compiled:
-            return self._step_compiled(command)
-        return self._step_numpy(command)
-
-    def _step_compiled(self, command: FloatArray) -> tuple[FloatArray, float, bool, bool,
-                                                           dict[str, Any]]:
-        """The whole step in one compiled call (:meth:`kernels.ArmBatch.step`)."""
         out = np.empty((1, kernels.OUT_SIZE))
-        self._arms.step(command.reshape(1, 3), out)
+        if self._compiled:  # the whole step in one compiled call
+            self._arms.step(command.reshape(1, 3), out)
+        else:  # the same step, integrated by this env's model and integrator
+            self._arms.step_arm(0, command.reshape(1, 3), out, self._advance)
         row = out[0]
-        obs = row[kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
-        if self.scenario.sensor_noise.enabled:
-            obs[:3], obs[3:6] = self.scenario.sensor_noise.measure(
-                self._x[:3], self._x[3:], self.np_random)
-            np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
-        diverged = bool(row[kernels.OUT_TERMINATED])
-        # the same keys, in the same order, as _info; the arrays are views of this step's row
-        info = {key: row[col] for key, col in kernels.INFO_COLUMNS.items()}
-        for key in ("time", "step_start_time", "payload_mass"):
-            info[key] = float(info[key])
-        info["diverged"] = diverged
+        obs, info = self._read(row)
         if self.render_mode == "human":
             self.render()
-        return (obs, float(row[kernels.OUT_REWARD]), diverged, bool(row[kernels.OUT_TRUNCATED]),
-                info)
-
-    def _step_numpy(self, command: FloatArray) -> tuple[FloatArray, float, bool, bool,
-                                                        dict[str, Any]]:
-        """The reference path: faults, RK4 on the numpy dynamics, reference, reward."""
-        scenario = self.scenario
-        t = self.time
-        applied = np.clip(command, -self._torque_limit, self._torque_limit)
-        delivered = actuator_torque(scenario.faults, t, applied, self._actuators)  # eq. (5)
-        deriv = arm_derivative(self.model, scenario.payload, scenario.disturbance, delivered)
-        x_next = self._step_fn(deriv, t, self._x, scenario.dt)
-        diverged = not (np.all(np.isfinite(x_next))
-                        and np.all(np.abs(x_next[:3]) <= MAX_JOINT_ANGLE)
-                        and np.all(np.abs(x_next[3:]) <= MAX_JOINT_RATE))
-        if not diverged:
-            self._x[:] = x_next
-        self._arms.steps[0] += 1
-        reference = self._reference(self.time)
-        obs = self._observe(reference)
-        error = reference[0] - self._x[:3]
-        error_rate = reference[1] - self._x[3:]
-        w = self.reward_weights
-        reward = -(w.position * error @ error + w.velocity * error_rate @ error_rate
-                   + w.torque * np.sum((applied / self._torque_limit) ** 2))
-        truncated = int(self._arms.steps[0]) >= scenario.num_steps and not diverged
-        info = self._info(command, applied, delivered, error, diverged=diverged, start_time=t)
-        if self.render_mode == "human":
-            self.render()
-        return obs, float(reward), diverged, truncated, info
+        return (obs, float(row[kernels.OUT_REWARD]), info["diverged"],
+                bool(row[kernels.OUT_TRUNCATED]), info)
 
     # --- helpers ----------------------------------------------------------------------------
-    def _observe(self, reference: tuple[FloatArray, FloatArray, FloatArray]) -> FloatArray:
-        q, qd = self.scenario.sensor_noise.measure(self._x[:3], self._x[3:], self.np_random)
-        obs = build_observation(q, qd, *reference)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+    def _advance(self, t: float, x: FloatArray, delivered: FloatArray) -> FloatArray:
+        """The numpy path's integration: the model's eq. (1)-(2) over one step from ``x``."""
+        scenario = self.scenario
+        deriv = arm_derivative(self.model, scenario.payload, scenario.disturbance, delivered)
+        return self._step_fn(deriv, t, x, scenario.dt)
 
-    def _info(self, command: FloatArray, applied: FloatArray, delivered: FloatArray,
-              error: FloatArray, *, diverged: bool,
-              start_time: float | None = None) -> dict[str, Any]:
-        """Ground truth for logging and evaluation; controllers must not read it.
+    def _read(self, row: FloatArray) -> tuple[FloatArray, dict[str, Any]]:
+        """The observation and the info of an output row, the sensor noise drawn in.
 
-        State-like entries are at ``time`` (after the step); torque entries describe the step
-        just taken, which started at ``step_start_time``.
+        Info is ground truth for logging and evaluation (controllers must not read it): the
+        arrays are views of ``row``. State-like entries are at ``time`` (after the step);
+        torque entries describe the step just taken, which started at ``step_start_time``.
         """
-        t = self.time
-        step_start = t if start_time is None else start_time
-        return {
-            "time": t,
-            "step_start_time": step_start,
-            "q": self._x[:3].copy(),
-            "qd": self._x[3:].copy(),
-            "tracking_error": error,
-            "payload_mass": self.scenario.payload.mass(t),
-            "torque_command": command.copy(),
-            "torque_applied": applied.copy(),
-            "torque_delivered": delivered.copy(),
-            "fault_torque": delivered - applied,
-            "disturbance": self.scenario.disturbance.torque(step_start),
-            "diverged": diverged,
-        }
+        obs = row[kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
+        noise = self.scenario.sensor_noise
+        if noise.enabled:
+            obs[:3], obs[3:6] = noise.measure(obs[:3], obs[3:6], self.np_random)
+            np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
+        info: dict[str, Any] = {key: row[col] for key, col in kernels.INFO_COLUMNS.items()}
+        for key in ("time", "step_start_time", "payload_mass"):
+            info[key] = float(info[key])
+        info["diverged"] = bool(row[kernels.OUT_TERMINATED])
+        return obs, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """Draw the arm as a 3-D stick figure with the wrist path so far (matplotlib)."""

@@ -1,4 +1,4 @@
-"""Actuator faults (eq. 5 and its common generalisations) and sensor noise.
+"""Actuator faults: eq. (5) and its common generalisations.
 
 An actuator fault changes the torque a joint's actuator delivers, ``u_f = u + U_0`` in the
 paper's eq. (5). The paper uses one kind, an abrupt additive bias; the others here are the usual
@@ -15,24 +15,32 @@ kind                          delivered torque while active                   pa
 ============================  ==============================================  ==============
 
 Joints are numbered 1-3 as in the paper. A fault acts from ``onset`` (inclusive) to ``end``
-(exclusive; ``None`` = to the end of the episode). Faults act on the commanded torque held over
-a control step, so they are evaluated at the start of the step.
+(exclusive; ``None`` = to the end of the episode). Faults act on the actuator's torque held over
+a control step (the saturated command, after the actuator dynamics of :mod:`puma_env.actuator`
+when those are on), so they are evaluated at the start of the step. Faults on one joint compose
+in the order given; a lock-in-place holds from its first active step to its end, and a later
+lock on the joint freezes the torque anew. The law is :func:`faulty_torque`;
+:func:`puma_env.kernels.deliver` applies a scenario's faults with it in every backend.
+
+Sensor faults are in :mod:`puma_env.sensors`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import NDArray
 
 from puma_env import validation
-from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.validation import MAX_TIME, MAX_TORQUE
-from puma_env.typing import FloatArray
+
+__all__ = ["BIAS", "FAULT_KINDS", "INCIPIENT", "LOCK_IN_PLACE", "LOSS_OF_EFFECTIVENESS",
+           "MIN_RAMP_TIME", "TIME_TOLERANCE", "ActuatorFault", "BiasFault", "IncipientBias",
+           "LockInPlace", "LossOfEffectiveness", "fault_from_dict", "fault_is_active",
+           "faulty_torque"]
 
 #: Tolerance (s) on onset and end times, so an onset at 2 s is active at step 2000 of 1 ms
 #: despite floating-point rounding of the step time.
@@ -200,93 +208,6 @@ def fault_from_dict(data: Mapping[str, Any]) -> ActuatorFault:
                                             f"got {validation.show(kind)}")
     cls = FAULT_KINDS[kind]
     return cls(**validation.arguments(cls, data, f"a {kind} fault", reserved=("kind",)))
-
-
-@dataclass
-class ActuatorState:
-    """What the actuators remember across steps: torques frozen by lock-in-place faults."""
-
-    held: FloatArray = field(default_factory=lambda: np.zeros(3))
-    locked: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(3, dtype=bool))
-
-
-def actuator_torque(faults: tuple[ActuatorFault, ...], t: float, u: FloatArray,
-                    state: ActuatorState) -> FloatArray:
-    """Torque delivered by the (possibly faulty) actuators for the command ``u``.
-
-    Faults on the same joint compose in the order given. ``state`` is updated in place: a
-    lock-in-place fault freezes the command at its first active step and releases it at its end.
-
-    Parameters
-    ----------
-    faults : tuple of ActuatorFault
-    t : float
-        Time at the start of the control step (s).
-    u : ndarray, shape (3,)
-        Commanded torque after saturation (N m).
-    state : ActuatorState
-
-    Returns
-    -------
-    ndarray, shape (3,)
-        Delivered torque u_f (N m); the fault component is ``u_f - u`` (U_0 of eq. 5).
-    """
-    delivered = np.array(u, dtype=np.float64)
-    locking = np.zeros(3, dtype=bool)
-    for fault in faults:
-        j = fault.joint - 1
-        if not fault.is_active(t):
-            continue
-        if isinstance(fault, LockInPlace):
-            locking[j] = True
-            if not state.locked[j]:
-                state.held[j] = delivered[j]
-        delivered[j] = fault.deliver(delivered[j], t, state.held[j])
-    state.locked[:] = locking
-    return delivered
-
-
-@dataclass(frozen=True)
-class SensorNoise:
-    """Additive white Gaussian noise on the measured joint angles and rates (off by default).
-
-    Parameters
-    ----------
-    q_std : float
-        Standard deviation on each measured angle (rad).
-    qd_std : float
-        Standard deviation on each measured rate (rad/s).
-    """
-
-    q_std: float = 0.0
-    qd_std: float = 0.0
-
-    def __post_init__(self) -> None:
-        validation.assign(
-            self, q_std=validation.real("q_std", self.q_std, 0.0, MAX_JOINT_ANGLE, unit="rad",
-                                        reason="the observation's range"),
-            qd_std=validation.real("qd_std", self.qd_std, 0.0, MAX_JOINT_RATE, unit="rad/s",
-                                   reason="the observation's range"))
-
-    @property
-    def enabled(self) -> bool:
-        return self.q_std > 0.0 or self.qd_std > 0.0
-
-    def measure(self, q: FloatArray, qd: FloatArray,
-                rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-        """Noisy measurements of ``q`` and ``qd``, drawn from ``rng``."""
-        if not self.enabled:
-            return q.copy(), qd.copy()
-        return (q + self.q_std * rng.standard_normal(q.shape),
-                qd + self.qd_std * rng.standard_normal(qd.shape))
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "SensorNoise":
-        """The noise of a dict ``{"q_std": ..., "qd_std": ...}``; missing keys default."""
-        return validation.build(cls, data, "the sensor noise")
 
 
 def _bias(path: str, value: Any) -> float:

@@ -25,7 +25,7 @@ controller commanded at its onset), the joint falls *short*: it gets the closest
 actuator delivers and moves off its reference under it, gravity, the disturbance and the
 coupling. Each such stretch is integrated from the reference, with the other joints on their
 reference (classical RK4 at the scenario's step and the env's fault model,
-:func:`puma_env.kernels.shortfall_motion`), then the joint is braked with its full torque
+:func:`shortfall_motion`), then the joint is braked with its full torque
 until it stops. If it leaves the env's bounds (|q| <= 4 pi rad, |q'| <= 50 rad/s) on the way,
 the run diverges whatever the controller does: the scenario is infeasible. Joint 1 has no
 gravity to hold it: any net torque frozen on it accelerates it freely. A stretch the joint
@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from puma_env import kernels
+from puma_env.compiling import jit
 from puma_env.disturbances import Disturbance
 from puma_env.dynamics import make_model
 from puma_env.faults import LockInPlace, fault_is_active, faulty_torque
-from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import Scenario
 from puma_env.typing import FloatArray
@@ -63,9 +63,6 @@ from puma_env.typing import FloatArray
 #: controller of :func:`feasibility`: the design bandwidth of the baselines
 #: (docs/controllers.md), between the paper's 1-2 rad/s terms and its 100 Hz vibration.
 CONTROL_BANDWIDTH = 20.0
-#: The env's divergence bounds on |q| (rad) and |q'| (rad/s), laid out as the observation's
-#: first six bounds, which :func:`puma_env.kernels.shortfall_motion` reads.
-_BOUNDS = np.concatenate([np.full(3, MAX_JOINT_ANGLE), np.full(3, MAX_JOINT_RATE)])
 
 
 @dataclass(frozen=True)
@@ -245,7 +242,7 @@ def feasibility(scenario: Scenario) -> Feasibility:
 def _shortfalls(scenario: Scenario, t: FloatArray,
                 arm_torque: FloatArray) -> tuple[Shortfall, ...]:
     """The ideal controller's shortfalls on every joint, each run by
-    :func:`puma_env.kernels.shortfall_motion`."""
+    :func:`shortfall_motion`."""
     slow = Disturbance(tuple(c for c in scenario.disturbance.components
                              if abs(c.angular_frequency) <= CONTROL_BANDWIDTH))
     tau = arm_torque - slow.torque(t)
@@ -254,15 +251,15 @@ def _shortfalls(scenario: Scenario, t: FloatArray,
                             nan=0.0, posinf=0.0, neginf=0.0)  # what a lock freezes
     unactuated = np.isnan(needed)
     short = unactuated | (np.abs(np.nan_to_num(needed)) > np.asarray(scenario.torque_limit))
-    arm = kernels.ArmBatch(1, _BOUNDS, (0.0, 0.0, 0.0))
+    arm = kernels.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
     arm.load(0, scenario)
     out = []
     for j in range(3):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], short[:, j], [0]])))
         for first, stop in zip(edges[::2], edges[1::2]):
-            torque, deviation, runaway = kernels.shortfall_motion(
+            torque, deviation, runaway = shortfall_motion(
                 j, int(first), int(stop), arm.params, arm.knots, arm.sines, arm.faults,
-                command, _BOUNDS)
+                command)
             out.append(Shortfall(
                 joint=j + 1, start=float(t[first]),
                 end=float(t[stop]) if stop < len(t) else scenario.duration,
@@ -270,3 +267,99 @@ def _shortfalls(scenario: Scenario, t: FloatArray,
                 max_deviation=float(deviation),
                 runaway_time=None if runaway < 0 else float(t[runaway]) + scenario.dt))
     return tuple(out)
+
+
+@jit
+def _pinned_acceleration(j, t, qj, vj, torque, params, knots, sines):
+    """q_j'' of arm 0 when joint ``j`` (0-based) is at (qj, vj) under ``torque`` plus the
+    disturbance and the other joints follow the reference of eq. (48) exactly.
+
+    The accelerations of eq. (1)-(2) are affine in the torques, so the torques of the other
+    two joints that give them their reference accelerations solve a 2 x 2 system, read off
+    three calls of ``akb_acceleration``.
+    """
+    q = np.empty(3)
+    v = np.empty(3)
+    a = np.empty(3)
+    for k in range(3):
+        q[k], v[k], a[k] = kernels.cycloid(params[0, kernels.P_Q0 + k], params[0, kernels.P_TRAVEL + k],
+                                   params[0, kernels.P_T_FINAL], t)
+    q[j], v[j] = qj, vj
+    d = kernels.disturbance_torque(t, sines, 0, int(params[0, kernels.P_NUM_SINES]))
+    m0 = kernels.payload_mass(t, knots, 0, int(params[0, kernels.P_NUM_KNOTS]))
+    tau = np.zeros(3)
+    tau[j] = torque + d[j]
+    c = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1], tau[2],
+                                  m0))
+    f, g = (j + 1) % 3, (j + 2) % 3  # the joints on their reference
+    tau[f] += 1.0
+    col_f = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
+                                      tau[2], m0)) - c
+    tau[f] -= 1.0
+    tau[g] += 1.0
+    col_g = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
+                                      tau[2], m0)) - c
+    det = col_f[f] * col_g[g] - col_g[f] * col_f[g]
+    rf, rg = a[f] - c[f], a[g] - c[g]
+    tau_f = (rf * col_g[g] - col_g[f] * rg) / det
+    tau_g = (col_f[f] * rg - rf * col_f[g]) / det
+    return c[j] + col_f[j] * tau_f + col_g[j] * tau_g
+
+
+@jit
+def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
+    """Joint ``j`` (0-based) of arm 0 over steps ``first <= k < stop`` on which it cannot get
+    the torque its reference needs, from the reference at step ``first``, the other joints on
+    their reference; then braked with its full torque until it stops.
+
+    Each step, the saturated ``commands[k]`` go through the faults (:func:`puma_env.kernels.deliver`, as
+    the env's step does: a lock-in-place freezes joint j's torque at step ``first``) and joint
+    j's delivered torque is held over the step (RK4 at dt). From step ``stop`` on, joint j is
+    commanded its torque limit against its rate (the fastest stop), until the rate changes
+    sign or the episode ends. A state beyond the divergence limits
+    (:data:`puma_env.kernels.DIVERGENCE_LIMITS`) ends the run, as it ends an episode.
+
+    Returns
+    -------
+    torque : float
+        Joint j's delivered torque at step ``first`` (N m).
+    deviation : float
+        Largest |q_j - q_d,j| over the steps run (rad).
+    runaway : int
+        The step whose end state left the bounds, -1 if none did.
+    """
+    dt = params[0, kernels.P_DT]
+    h = 0.5 * dt
+    start, travel, t_final = params[0, kernels.P_Q0 + j], params[0, kernels.P_TRAVEL + j], params[0, kernels.P_T_FINAL]
+    qj, vj, _ = kernels.cycloid(start, travel, t_final, first * dt)
+    out = np.zeros((1, kernels.OUT_SIZE))
+    held = np.zeros((1, 3))
+    locked = np.zeros((1, 3), dtype=np.bool_)
+    first_torque = deviation = released = 0.0
+    for k in range(first, int(params[0, kernels.P_NUM_STEPS])):
+        if k == stop:
+            released = vj
+        if k >= stop and vj * released <= 0.0:
+            break  # stopped
+        t = k * dt
+        for m in range(3):
+            limit = params[0, kernels.P_LIMIT + m]
+            out[0, kernels.OUT_DELIVERED + m] = min(max(commands[k, m], -limit), limit)
+        if k >= stop:
+            out[0, kernels.OUT_DELIVERED + j] = -params[0, kernels.P_LIMIT + j] * np.sign(vj)
+        kernels.deliver(out, 0, faults, int(params[0, kernels.P_NUM_FAULTS]), t, held, locked)
+        u = out[0, kernels.OUT_DELIVERED + j]
+        if k == first:
+            first_torque = u
+        a1 = _pinned_acceleration(j, t, qj, vj, u, params, knots, sines)
+        a2 = _pinned_acceleration(j, t + h, qj + h * vj, vj + h * a1, u, params, knots, sines)
+        a3 = _pinned_acceleration(j, t + h, qj + h * (vj + h * a1), vj + h * a2, u, params,
+                                  knots, sines)
+        a4 = _pinned_acceleration(j, t + dt, qj + dt * (vj + h * a2), vj + dt * a3, u, params,
+                                  knots, sines)
+        qj, vj = (qj + dt / 6.0 * (vj + 2.0 * (vj + h * a1) + 2.0 * (vj + h * a2) + vj + dt * a3),
+                  vj + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+        deviation = max(deviation, abs(qj - kernels.cycloid(start, travel, t_final, t + dt)[0]))
+        if not (abs(qj) <= kernels.DIVERGENCE_LIMITS[j] and abs(vj) <= kernels.DIVERGENCE_LIMITS[3 + j]):
+            return first_torque, deviation, k
+    return first_torque, deviation, -1

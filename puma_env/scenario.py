@@ -10,10 +10,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from puma_env import validation
+from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance
-from puma_env.faults import ActuatorFault, SensorNoise, fault_from_dict
+from puma_env.faults import FAULT_KINDS, ActuatorFault, fault_from_dict
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
+from puma_env.sensors import (MAX_DELAY_STEPS, SENSOR_FAULT_KINDS, SensorFault, SensorNoise,
+                              sensor_fault_from_dict)
 from puma_env.validation import MAX_TIME, MAX_TORQUE
 
 from puma_env.typing import Vector3
@@ -26,6 +29,10 @@ MAX_STEPS = 10_000_000
 #: Joint ranges of the PUMA560, joints 1-3 (deg), in the Unimation convention of the AKB model:
 #: joints 2 and 3 as in docs/paper-scenario.md, joint 1 the arm's +-160 deg.
 JOINT_RANGES_DEG = ((-160.0, 160.0), (-225.0, 45.0), (-45.0, 225.0))
+#: Coarsest encoder resolution (rad per count): about 6 deg.
+MAX_ENCODER_RESOLUTION = 0.1
+
+__all__ = ["DT_RANGE", "JOINT_RANGES_DEG", "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "Scenario"]
 
 
 def _joint_angles(path: str, value: Any) -> Vector3:
@@ -72,7 +79,19 @@ class Scenario:
     disturbance : Disturbance
         External joint torques tau_d(t).
     sensor_noise : SensorNoise
-        Noise on the measured q and qd (off by default).
+        White Gaussian noise on the measured q and qd (off by default).
+    sensor_faults : tuple of SensorFault
+        Faults of the joint sensors (:mod:`puma_env.sensors`), onsets inside the episode.
+    encoder_resolution : tuple of 3 float
+        Angle per encoder count (rad), in [0, 0.1]; 0 for an ideal encoder (the default).
+        :data:`puma_env.sensors.PUMA560_ENCODER_RESOLUTION` is the PUMA 560's.
+    velocity_filter_hz : float or None
+        None: the rates come from a rate sensor (the default). A cutoff (Hz, up to the Nyquist
+        frequency 1 / (2 dt)): from the measured angle, differenced and low-pass filtered.
+    measurement_delay_steps : int
+        The controller gets the measurement this many steps late, 0 to 1000 (default 0).
+    actuator : ActuatorDynamics
+        Lag and torque rate limit of the drives (:mod:`puma_env.actuator`; off by default).
 
     Examples
     --------
@@ -93,6 +112,11 @@ class Scenario:
     payload: PayloadSchedule = field(default_factory=PayloadSchedule)
     disturbance: Disturbance = field(default_factory=Disturbance)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    sensor_faults: tuple[SensorFault, ...] = ()
+    encoder_resolution: Vector3 = (0.0, 0.0, 0.0)
+    velocity_filter_hz: float | None = None
+    measurement_delay_steps: int = 0
+    actuator: ActuatorDynamics = field(default_factory=ActuatorDynamics)
 
     def __post_init__(self) -> None:
         name = validation.text("name", self.name)
@@ -105,22 +129,25 @@ class Scenario:
                                    reason=f"from one step to {MAX_STEPS:,} steps of dt")
         torque_limit = validation.vector3("torque_limit", self.torque_limit, 0.0, MAX_TORQUE,
                                           open_low=True, unit="N m")
-        faults = tuple(validation.items("faults", self.faults))
-        for k, fault in enumerate(faults):
-            if not isinstance(fault, ActuatorFault):
-                raise validation.FieldError(f"faults[{k}]", "must be an ActuatorFault, got "
-                                                            f"{validation.show(fault)}")
-            if fault.onset >= duration:
-                raise validation.FieldError(
-                    f"faults[{k}].onset", f"must lie inside the episode (before its duration, "
-                                          f"{duration:g} s), got {fault.onset!r}")
+        faults = _events("faults", self.faults, ActuatorFault, FAULT_KINDS, duration)
+        sensor_faults = _events("sensor_faults", self.sensor_faults, SensorFault,
+                                SENSOR_FAULT_KINDS, duration)
+        resolution = validation.vector3("encoder_resolution", self.encoder_resolution, 0.0,
+                                        MAX_ENCODER_RESOLUTION, unit="rad")
+        cutoff = None if self.velocity_filter_hz is None else validation.real(
+            "velocity_filter_hz", self.velocity_filter_hz, 0.0, 0.5 / dt, open_low=True,
+            unit="Hz", reason="up to the Nyquist frequency 1 / (2 dt)")
+        delay = validation.integer("measurement_delay_steps", self.measurement_delay_steps, 0,
+                                   MAX_DELAY_STEPS)
         for part, cls in (("payload", PayloadSchedule), ("disturbance", Disturbance),
-                          ("sensor_noise", SensorNoise)):
+                          ("sensor_noise", SensorNoise), ("actuator", ActuatorDynamics)):
             if not isinstance(getattr(self, part), cls):
                 raise validation.FieldError(part, f"must be a {cls.__name__}, got "
                                                   f"{validation.show(getattr(self, part))}")
         validation.assign(self, name=name, q0=q0, q_final=q_final, t_final=t_final,
-                          duration=duration, dt=dt, torque_limit=torque_limit, faults=faults)
+                          duration=duration, dt=dt, torque_limit=torque_limit, faults=faults,
+                          sensor_faults=sensor_faults, encoder_resolution=resolution,
+                          velocity_filter_hz=cutoff, measurement_delay_steps=delay)
 
     @property
     def num_steps(self) -> int:
@@ -142,7 +169,8 @@ class Scenario:
         return replace(self, **changes)
 
     def truncated(self, duration: float) -> "Scenario":
-        """The scenario cut to ``duration`` seconds, without the faults that would start later.
+        """The scenario cut to ``duration`` seconds, without the faults (actuator and sensor)
+        that would start later.
 
         What quick tests and smoke runs need (``puma-eval --duration``); the faults are dropped
         because a fault's onset must lie inside the episode.
@@ -154,8 +182,9 @@ class Scenario:
         >>> short.duration, [f.joint for f in short.faults]
         (2.5, [1, 2])
         """
-        return self.replace(duration=float(duration),
-                            faults=tuple(f for f in self.faults if f.onset < duration))
+        return self.replace(
+            duration=float(duration), faults=tuple(f for f in self.faults if f.onset < duration),
+            sensor_faults=tuple(f for f in self.sensor_faults if f.onset < duration))
 
     # --- serialisation ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -172,6 +201,11 @@ class Scenario:
             "payload": self.payload.to_dict(),
             "disturbance": self.disturbance.to_dict(),
             "sensor_noise": self.sensor_noise.to_dict(),
+            "sensor_faults": [f.to_dict() for f in self.sensor_faults],
+            "encoder_resolution": list(self.encoder_resolution),
+            "velocity_filter_hz": self.velocity_filter_hz,
+            "measurement_delay_steps": self.measurement_delay_steps,
+            "actuator": self.actuator.to_dict(),
         }
 
     @classmethod
@@ -188,15 +222,17 @@ class Scenario:
             any level is named with the valid fields.
         """
         kwargs = validation.arguments(cls, data, "a scenario")
-        if "faults" in kwargs:
-            faults = []
-            for k, item in enumerate(validation.items("faults", kwargs["faults"])):
-                with validation.within(f"faults[{k}]"):
-                    faults.append(fault_from_dict(item))
-            kwargs["faults"] = tuple(faults)
+        for name, load in (("faults", fault_from_dict), ("sensor_faults", sensor_fault_from_dict)):
+            if name in kwargs:
+                events = []
+                for k, item in enumerate(validation.items(name, kwargs[name])):
+                    with validation.within(f"{name}[{k}]"):
+                        events.append(load(item))
+                kwargs[name] = tuple(events)
         for name, load in (("payload", PayloadSchedule.from_dict),
                            ("disturbance", Disturbance.from_dict),
-                           ("sensor_noise", SensorNoise.from_dict)):
+                           ("sensor_noise", SensorNoise.from_dict),
+                           ("actuator", ActuatorDynamics.from_dict)):
             if name in kwargs:
                 with validation.within(name):
                     kwargs[name] = load(kwargs[name])
@@ -212,3 +248,24 @@ class Scenario:
         """Load a scenario from a JSON file written by :meth:`to_json` (or by hand)."""
         with open(path, encoding="utf-8") as fh:
             return cls.from_dict(json.load(fh))
+
+
+def _events(path: str, value: Any, base: type, kinds: Mapping[str, type],
+            duration: float) -> tuple[Any, ...]:
+    """Faults of one of ``kinds`` (subclasses of ``base``), each with its onset in the episode.
+
+    A new kind is a code in its module's law (docs/faults.md), not a subclass: the step runs
+    faults from their table rows in every backend.
+    """
+    events = tuple(validation.items(path, value))
+    for k, event in enumerate(events):
+        if type(event) not in kinds.values():
+            raise validation.FieldError(
+                f"{path}[{k}]", f"must be one of the {base.__name__} kinds {sorted(kinds)}, got "
+                                f"{validation.show(event)}; a new kind is a code in the law of "
+                                "its module (docs/faults.md)")
+        if event.onset >= duration:
+            raise validation.FieldError(
+                f"{path}[{k}].onset", f"must lie inside the episode (before its duration, "
+                                      f"{duration:g} s), got {event.onset!r}")
+    return events

@@ -12,12 +12,19 @@ from typing import Any, Callable
 
 import numpy as np
 
+from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
 from puma_env.feasibility import feasibility
 from puma_env.faults import (ActuatorFault, BiasFault, IncipientBias, LockInPlace,
                              LossOfEffectiveness)
 from puma_env.payload import PayloadSchedule
 from puma_env.scenario import Scenario
+from puma_env.sensors import (SENSOR_FAULT_KINDS, SensorBias, SensorDrift, SensorDropout,
+                              SensorFault, StuckSensor)
+
+__all__ = ["DEFAULT_TORQUE_LIMIT", "MAX_DRAWS", "PAPER_DURATION", "PAPER_PAYLOAD", "PAPER_Q0_DEG",
+           "PAPER_Q_FINAL_DEG", "PAPER_T_FINAL", "RANDOMIZED", "ScenarioSpec", "available", "get",
+           "nominal", "paper", "randomized", "resolve"]
 
 #: q(0) of the paper, section 4 (deg), Unimation convention.
 PAPER_Q0_DEG = (-45.0, -130.0, 125.0)
@@ -75,7 +82,14 @@ def randomized(rng: np.random.Generator, *, max_faults: int = 3,
                                                "lock_in_place"),
                max_bias: float = 250.0, max_payload: float = 10.0,
                disturbance_scale: tuple[float, float] = (0.0, 2.0),
-               vary_motion: bool = False, feasible_only: bool = True) -> Scenario:
+               vary_motion: bool = False, feasible_only: bool = True,
+               max_sensor_faults: int = 0,
+               sensor_fault_kinds: tuple[str, ...] = ("stuck", "bias", "drift", "dropout"),
+               actuator_time_constant: tuple[float, float] | None = None,
+               actuator_rate_limit: tuple[float, float] | None = None,
+               measurement_delay_steps: tuple[int, int] | None = None,
+               encoder_resolution: float | tuple[float, float, float] = 0.0,
+               velocity_filter_hz: float | None = None) -> Scenario:
     """Sample a scenario for Monte Carlo studies and RL domain randomisation.
 
     With ``feasible_only`` (the default), a scenario that no ideal controller survives
@@ -106,7 +120,29 @@ def randomized(rng: np.random.Generator, *, max_faults: int = 3,
         [3, 7] s; otherwise the paper's motion.
     feasible_only : bool
         Redraw infeasible scenarios (at most :data:`MAX_DRAWS` draws); False gives every
-        draw, as before this option existed.
+        draw, as before this option existed. The check is of the plant and its actuator
+        faults: the sensors and the actuator dynamics do not change what torque the reference
+        needs.
+    max_sensor_faults : int
+        Up to this many sensor faults (uniform count 0..max_sensor_faults), each on a random
+        joint and signal (``q`` or ``qd``), onset in [1, duration - 2] s, ending after 1-4 s
+        with probability 0.3. A stuck sensor always ends, after 0.1-1 s: stuck for good, a
+        reading leaves the controller blind on that joint, which again tells nothing about
+        the controllers. Offsets up to 0.05 rad (0.5 rad/s), drifts up to 0.02 rad/s
+        (0.2 rad/s^2), dropout probabilities 0.05-0.5.
+    sensor_fault_kinds : tuple of str
+        Kinds to draw from (see :mod:`puma_env.sensors`).
+    actuator_time_constant, actuator_rate_limit : (float, float) or None
+        Ranges (s; N m/s) of the drives' lag and rate limit, drawn per joint; None: ideal.
+    measurement_delay_steps : (int, int) or None
+        Range of the measurement delay (steps, inclusive); None: no delay.
+    encoder_resolution : float or 3 floats
+        The encoders' resolution (rad), fixed (not drawn).
+    velocity_filter_hz : float or None
+        The rate filter's cutoff (Hz), fixed; None: a rate sensor.
+
+    With every new option at its default, no number is drawn for them: the draws are those
+    of the sampler before the options existed.
 
     Returns
     -------
@@ -120,9 +156,16 @@ def randomized(rng: np.random.Generator, *, max_faults: int = 3,
     unknown = set(fault_kinds) - set(_FAULT_SAMPLERS)
     if unknown:
         raise ValueError(f"unknown fault kind(s) {sorted(unknown)}")
+    unknown = set(sensor_fault_kinds) - set(SENSOR_FAULT_KINDS)
+    if unknown:
+        raise ValueError(f"unknown sensor fault kind(s) {sorted(unknown)}")
     for _ in range(MAX_DRAWS):
         scenario = _draw(rng, max_faults, fault_kinds, max_bias, max_payload,
                          disturbance_scale, vary_motion)
+        scenario = _draw_measurement_and_drives(
+            rng, scenario, max_sensor_faults, sensor_fault_kinds, actuator_time_constant,
+            actuator_rate_limit, measurement_delay_steps, encoder_resolution,
+            velocity_filter_hz)
         if not feasible_only or feasibility(scenario).feasible:
             return scenario
     raise ValueError(f"no feasible scenario in {MAX_DRAWS} draws (max_bias={max_bias!r}, "
@@ -163,6 +206,42 @@ def _draw(rng: np.random.Generator, max_faults: int, fault_kinds: tuple[str, ...
                     disturbance=disturbance, **motion)
 
 
+def _draw_measurement_and_drives(
+        rng: np.random.Generator, scenario: Scenario, max_sensor_faults: int,
+        kinds: tuple[str, ...], time_constant: tuple[float, float] | None,
+        rate_limit: tuple[float, float] | None, delay: tuple[int, int] | None,
+        encoder_resolution: float | tuple[float, float, float],
+        velocity_filter_hz: float | None) -> Scenario:
+    """The sensor and drive options of :func:`randomized` on a drawn scenario; draws nothing
+    for an option left at its default."""
+    changes: dict[str, Any] = {"encoder_resolution": encoder_resolution,
+                               "velocity_filter_hz": velocity_filter_hz}
+    if max_sensor_faults > 0:
+        duration = scenario.duration
+        sensor_faults = []
+        for _ in range(int(rng.integers(0, max_sensor_faults + 1))):
+            kind = kinds[int(rng.integers(len(kinds)))]
+            joint = int(rng.integers(1, 4))
+            signal = "q" if rng.random() < 0.5 else "qd"
+            onset = float(rng.uniform(1.0, duration - 2.0))
+            end = float(onset + rng.uniform(1.0, 4.0)) if rng.random() < 0.3 else None
+            if end is not None and end >= duration:
+                end = None
+            if kind == "stuck" and end is None:
+                end = onset + float(rng.uniform(0.1, 1.0))
+            sensor_faults.append(_SENSOR_FAULT_SAMPLERS[kind](rng, joint, onset, end, signal))
+        changes["sensor_faults"] = tuple(sensor_faults)
+    if time_constant is not None or rate_limit is not None:
+        changes["actuator"] = ActuatorDynamics(
+            time_constant=(0.0,) * 3 if time_constant is None
+            else tuple(float(x) for x in rng.uniform(*time_constant, size=3)),
+            rate_limit=None if rate_limit is None
+            else tuple(float(x) for x in rng.uniform(*rate_limit, size=3)))
+    if delay is not None:
+        changes["measurement_delay_steps"] = int(rng.integers(delay[0], delay[1] + 1))
+    return scenario.replace(**changes)
+
+
 _FAULT_SAMPLERS: dict[str, Callable[..., ActuatorFault]] = {
     "bias": lambda rng, j, on, end, b: BiasFault(j, on, end, float(rng.uniform(-b, b))),
     "loss_of_effectiveness": lambda rng, j, on, end, b: LossOfEffectiveness(
@@ -172,6 +251,18 @@ _FAULT_SAMPLERS: dict[str, Callable[..., ActuatorFault]] = {
     # A joint locked for good is uncontrollable whatever the controller: locks always release.
     "lock_in_place": lambda rng, j, on, end, b: LockInPlace(
         j, on, end if end is not None else on + float(rng.uniform(0.2, 1.0))),
+}
+
+_SCALE = {"q": 1.0, "qd": 10.0}  # rate faults ten times the angle faults, per unit
+_SENSOR_FAULT_SAMPLERS: dict[str, Callable[..., SensorFault]] = {
+    # A reading stuck for good leaves the controller blind on a joint: stuck sensors release.
+    "stuck": lambda rng, j, on, end, sig: StuckSensor(j, on, end, sig),
+    "bias": lambda rng, j, on, end, sig: SensorBias(
+        j, on, end, sig, float(rng.uniform(-0.05, 0.05)) * _SCALE[sig]),
+    "drift": lambda rng, j, on, end, sig: SensorDrift(
+        j, on, end, sig, float(rng.uniform(-0.02, 0.02)) * _SCALE[sig]),
+    "dropout": lambda rng, j, on, end, sig: SensorDropout(
+        j, on, end, sig, float(rng.uniform(0.05, 0.5)), int(rng.integers(0, 2 ** 31 - 1))),
 }
 
 _NAMED: dict[str, Callable[[], Scenario]] = {

@@ -149,8 +149,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         # Until reset() draws each arm's own, every arm has the first scenario, at rest.
         arms = self._arms
         arms.load(0, first)
-        for table in (arms.params, arms.knots, arms.sines, arms.faults):
-            table[1:] = table[0]
+        arms.copy_arm(0)
         out = np.zeros((n, kernels.OUT_SIZE))
         arms.reset(np.ones(n, dtype=bool), out)
         self._obs = out[:, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE].copy()
@@ -188,7 +187,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         rngs = [seeding.np_random(seed)[0] if seed is not None or self._rngs[i] is None
                 else self._rngs[i] for i, seed in zip(indices, seeds)]
         states = [rng.bit_generator.state for rng in rngs]
-        tables = {name: getattr(arms, name) for name in ("params", "knots", "sines", "faults")}
+        tables = {name: getattr(arms, name) for name in arms.TABLES}
         saved_rows = {name: table[indices].copy() for name, table in tables.items()}
         try:
             drawn = []
@@ -220,8 +219,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         """Sensor noise on the observed q, q' of the noisy arms among ``indices``.
 
         Each arm draws its six normals (q, then q') from its own generator, as
-        :meth:`puma_env.faults.SensorNoise.measure` does in the single env (one draw of six
-        is the same stream as two of three); the arithmetic runs on all the arms at once.
+        :meth:`puma_env.sensors.SensorNoise.measure` does in the single env (one draw of six
+        is the same stream as two of three), and adds them to the measurement the step wrote;
+        the arithmetic runs on all the arms at once.
         """
         noisy = indices[self._noisy[indices]]
         if noisy.size == 0:
@@ -229,7 +229,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         normals = np.array([self._rngs[i].standard_normal(6) for i in noisy])
         obs_high = self.single_observation_space.high
         obs = out[noisy, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
-        obs[:, :6] = self._arms.x[noisy] + self._noise_std[noisy] * normals
+        obs[:, :6] += self._noise_std[noisy] * normals
         out[noisy, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE] = np.clip(obs, -obs_high,
                                                                          obs_high)
 

@@ -13,7 +13,8 @@ from gymnasium.utils.env_checker import check_env
 
 import puma_env
 from puma_env import scenarios, split_observation
-from puma_env.faults import BiasFault, SensorNoise
+from puma_env.faults import BiasFault
+from puma_env.sensors import SensorNoise
 from puma_env.payload import PayloadSchedule
 from test_dynamics import ENERGY_DRIFT, RK4_ORDER
 

@@ -20,8 +20,8 @@ from gymnasium.vector import AutoresetMode
 
 import puma_env
 from puma_env import dynamics, kernels, scenarios, split_observation
-from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
-                             SensorNoise)
+from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
+from puma_env.sensors import SensorNoise
 from puma_env.integrators import rk4_step
 from puma_env.payload import PayloadSchedule
 from puma_env.plant import arm_derivative

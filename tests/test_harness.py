@@ -25,7 +25,8 @@ from evaluate.metrics import METRICS, EpisodeMetrics
 from evaluate.runner import run_tasks
 from evaluate.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
 from puma_env import PumaFaultyEnv, make_model, scenarios, split_observation
-from puma_env.faults import BiasFault, SensorNoise
+from puma_env.faults import BiasFault
+from puma_env.sensors import SensorNoise
 
 ONSET = 0.25  # s
 SHORT = scenarios.paper().replace(name="short", duration=0.5, t_final=2.0,

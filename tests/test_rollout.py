@@ -24,8 +24,8 @@ from evaluate.online import RunningMetrics
 from evaluate.rollout import batches, run_batch
 from evaluate.runner import run_tasks
 from puma_env import scenarios
-from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
-                             SensorNoise)
+from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
+from puma_env.sensors import SensorNoise
 from puma_env.kernels import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS
 from puma_env.payload import PayloadSchedule
 

@@ -8,8 +8,10 @@ import pytest
 
 from puma_env import Scenario, scenarios
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
-from puma_env.faults import (ActuatorState, BiasFault, IncipientBias, LockInPlace,
-                             LossOfEffectiveness, SensorNoise, actuator_torque, fault_from_dict)
+from puma_env import kernels
+from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
+                             fault_from_dict)
+from puma_env.sensors import SensorNoise
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 
@@ -49,33 +51,51 @@ def test_reference_midpoint_is_half_way_at_peak_speed():
     np.testing.assert_allclose(qdd, 0.0, atol=1e-12)
 
 
+class Actuators:
+    """A scenario's actuator faults applied by :func:`puma_env.kernels.deliver`, the code every
+    backend's step runs; called with (t, u), it returns the delivered torque."""
+
+    def __init__(self, faults):
+        self.arms = kernels.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
+        self.arms.load(0, Scenario(faults=tuple(faults), duration=10.0))
+        self.count = len(faults)
+        self.out = np.zeros((1, kernels.OUT_SIZE))
+
+    def __call__(self, t, u):
+        delivered = slice(kernels.OUT_DELIVERED, kernels.OUT_DELIVERED + 3)
+        self.out[0, delivered] = u
+        kernels.deliver(self.out, 0, self.arms.faults, self.count, t, self.arms.held,
+                        self.arms.locked)
+        return self.out[0, delivered].copy()
+
+
 def test_bias_fault_is_additive_from_onset_to_end():
     fault = BiasFault(joint=2, onset=2.0, end=3.0, magnitude=120.0)
     u = np.array([1.0, 2.0, 3.0])
-    state = ActuatorState()
-    np.testing.assert_array_equal(actuator_torque((fault,), 1.999, u, state), u)
-    np.testing.assert_array_equal(actuator_torque((fault,), 2000 * 1e-3, u, state), [1, 122, 3])
-    np.testing.assert_array_equal(actuator_torque((fault,), 3.0, u, state), u)
+    actuators = Actuators([fault])
+    np.testing.assert_array_equal(actuators(1.999, u), u)
+    np.testing.assert_array_equal(actuators(2000 * 1e-3, u), [1, 122, 3])
+    np.testing.assert_array_equal(actuators(3.0, u), u)
 
 
 def test_loss_of_effectiveness_scales_command():
     fault = LossOfEffectiveness(joint=1, onset=0.0, loss=0.4)
-    out = actuator_torque((fault,), 1.0, np.array([10.0, 10.0, 10.0]), ActuatorState())
+    out = Actuators([fault])(1.0, np.array([10.0, 10.0, 10.0]))
     np.testing.assert_allclose(out, [6.0, 10.0, 10.0])
 
 
 def test_lock_in_place_holds_the_command_at_onset_then_releases():
     fault = LockInPlace(joint=3, onset=1.0, end=2.0)
-    state = ActuatorState()
-    outs = [actuator_torque((fault,), t, np.array([0.0, 0.0, u]), state)[2]
+    actuators = Actuators([fault])
+    outs = [actuators(t, np.array([0.0, 0.0, u]))[2]
             for t, u in [(0.5, 5.0), (1.0, 7.0), (1.5, -3.0), (1.9, 9.0), (2.0, 4.0)]]
     assert outs == [5.0, 7.0, 7.0, 7.0, 4.0]
 
 
 def test_incipient_bias_ramps():
     fault = IncipientBias(joint=1, onset=1.0, magnitude=100.0, ramp_time=2.0)
-    state = ActuatorState()
-    vals = [actuator_torque((fault,), t, np.zeros(3), state)[0] for t in (0.5, 1.0, 2.0, 3.0, 5.0)]
+    actuators = Actuators([fault])
+    vals = [actuators(t, np.zeros(3))[0] for t in (0.5, 1.0, 2.0, 3.0, 5.0)]
     np.testing.assert_allclose(vals, [0.0, 0.0, 50.0, 100.0, 100.0])
 
 
@@ -255,14 +275,13 @@ FAULT_CASES = {
 @pytest.mark.parametrize("case", list(FAULT_CASES))
 def test_faults_on_one_joint_compose_in_the_order_given(case):
     """Faults on the same joint act one after the other in the scenario's order, and a joint
-    locked a second time holds the command of the second onset, on the numpy path
-    (``actuator_torque``) and the compiled one (the env's default backend) alike."""
+    locked a second time holds the command of the second onset: in the fault law itself
+    (:func:`puma_env.kernels.deliver`) and in the env on both backends."""
     steps = 60
     t = np.arange(steps) * 1e-3
     expected = _by_hand(t)[case]
-    state = ActuatorState()
-    numpy_path = np.array([actuator_torque(FAULT_CASES[case], tk, _ramp_command(tk), state)
-                           for tk in t])
+    actuators = Actuators(FAULT_CASES[case])
+    numpy_path = np.array([actuators(tk, _ramp_command(tk)) for tk in t])
     np.testing.assert_allclose(numpy_path[:, 0], expected, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(numpy_path[:, 1:], [_ramp_command(tk)[1:] for tk in t])
     for backend in ("numpy", "auto"):

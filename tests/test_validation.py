@@ -21,10 +21,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from puma_env import Scenario, kernels, scenarios
+from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance, SinusoidalTorque
 from puma_env.env import PumaFaultyEnv, RewardWeights
-from puma_env.faults import (FAULT_KINDS, BiasFault, IncipientBias, LossOfEffectiveness,
-                             SensorNoise)
+from puma_env.faults import FAULT_KINDS, BiasFault, IncipientBias, LossOfEffectiveness
+from puma_env.sensors import SENSOR_FAULT_KINDS, SensorNoise
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import DT_RANGE, JOINT_RANGES_DEG, MAX_STEPS
@@ -35,7 +36,8 @@ BACKENDS = ["numpy", "numba"] if kernels.NUMBA_AVAILABLE else ["numpy"]
 PAPER = scenarios.paper().to_dict()
 #: Every field name a path can hold, at any level.
 FIELD_NAMES = {f.name for cls in (Scenario, PayloadSchedule, Disturbance, SinusoidalTorque,
-                                  SensorNoise, RewardWeights, *FAULT_KINDS.values())
+                                  SensorNoise, RewardWeights, ActuatorDynamics,
+                                  *FAULT_KINDS.values(), *SENSOR_FAULT_KINDS.values())
                for f in dataclasses.fields(cls)} | {"kind", "scenario", "seed"}
 PROPERTY_SETTINGS = settings(max_examples=200, deadline=None, derandomize=True, database=None)
 
@@ -134,7 +136,7 @@ BAD_DICTS = [
     (changed(("disturbance",), {"components": []}), r"disturbance must be a list"),
     (changed(("disturbance", 0, "amp"), 1.0), r"disturbance\[0\]\.amp is not a field"),
     (changed(("sensor_noise", "std"), 1.0), r"sensor_noise\.std is not a field"),
-    (changed(("mass",), 3.0), r"mass is not a field of a scenario; valid fields: disturbance"),
+    (changed(("mass",), 3.0), r"mass is not a field of a scenario; valid fields: actuator, disturbance"),
     (changed((*FAULT_0, "onset"), 20.0), r"faults\[0\]\.onset must lie inside the episode"),
 ]
 
@@ -166,7 +168,7 @@ def test_both_backends_refuse_a_float_joint_before_running(backend):
     (lambda: PayloadSchedule((), ()), r"^times must hold at least one knot"),
     (lambda: PayloadSchedule.constant(-1.0), r"^masses\[0\] must lie in \[0, 100\] kg"),
     (lambda: SensorNoise(qd_std=1e300), r"^qd_std must lie in \[0, 50\] rad/s"),
-    (lambda: Scenario(faults=(3,)), r"^faults\[0\] must be an ActuatorFault"),
+    (lambda: Scenario(faults=(3,)), r"^faults\[0\] must be one of the ActuatorFault kinds"),
     (lambda: Scenario(payload={"times": [0.0]}), r"^payload must be a PayloadSchedule"),
     (lambda: Scenario(dt=np.float64(0.2)), r"^dt must lie in"),
     (lambda: RewardWeights(position=float("inf")), r"^position must be a finite number"),
@@ -293,15 +295,16 @@ def test_a_failed_first_reset_leaves_no_generator_behind():
 
 @dataclasses.dataclass(frozen=True)
 class CustomFault(BiasFault):
-    """A fault kind of the user's own: the numpy backend runs it, the compiled step cannot."""
+    """A fault kind of the user's own, as a subclass: the step runs faults from their table
+    rows, so a Scenario refuses it at the door."""
 
     kind = "custom"
 
 
 def vector_state(envs):
     arms = envs._arms
-    return ([table.copy() for table in (arms.params, arms.knots, arms.sines, arms.faults,
-                                        arms.x, arms.steps, arms.held, arms.locked)],
+    return ([getattr(arms, name).copy() for name in arms.TABLES + (
+                 "x", "steps", "held", "locked", "torque", "memory")],
             list(envs.scenarios), [rng.bit_generator.state for rng in envs._rngs],
             list(envs._sources))
 
@@ -315,7 +318,6 @@ BAD_VECTOR_SCENARIOS = [
     [GOOD, GOOD, GOOD, failing_sampler],
     [GOOD, GOOD, changed((*FAULT_0, "joint"), 1.0), GOOD],
     # arm 0 loads (and grows the knot table) before arm 2's fault cannot be compiled
-    [PAYLOADED, GOOD, GOOD.replace(faults=(CustomFault(1, 0.1, None, 5.0),)), GOOD],
     [GOOD, GOOD, GOOD],  # one spec short
 ]
 
@@ -340,12 +342,10 @@ def test_a_failed_vector_reset_leaves_every_arm_as_it_was(bad, mask):
     assert envs.scenarios == twin.scenarios
 
 
-def test_the_custom_fault_runs_on_the_numpy_backend_only():
-    scenario = GOOD.replace(faults=(CustomFault(1, 0.0, None, 5.0),))
-    assert np.all(np.isfinite(run(scenario, "numpy")))
-    if kernels.NUMBA_AVAILABLE:
-        with pytest.raises(ValueError, match="no compiled model"):
-            PumaFaultyEnv(scenario=scenario, backend="numba")
+def test_a_fault_subclass_of_the_users_own_is_refused_at_the_door():
+    with pytest.raises(ValueError, match=r"^faults\[0\] must be one of the ActuatorFault kinds "
+                                         r".*docs/faults.md"):
+        GOOD.replace(faults=(CustomFault(1, 0.0, None, 5.0),))
 
 
 # --- property tests ---------------------------------------------------------------------------
@@ -445,6 +445,21 @@ def valid_scenarios(draw):
         if kind == "loss_of_effectiveness":
             fault["loss"] = draw(reals(0.0, 1.0))
         faults.append(fault)
+    sensor_faults = []
+    for kind in draw(st.lists(st.sampled_from(sorted(SENSOR_FAULT_KINDS)), max_size=3)):
+        onset = draw(reals(0.0, duration, exclude_max=True))
+        signal = draw(st.sampled_from(["q", "qd"]))
+        fault = {"kind": kind, "joint": draw(joints), "onset": onset,
+                 "end": draw(st.none() | reals(onset, 1e6, exclude_min=True)), "signal": signal}
+        bound = 4 * math.pi if signal == "q" else 50.0
+        if kind == "bias":
+            fault["offset"] = draw(reals(-bound, bound))
+        if kind == "drift":
+            fault["rate"] = draw(reals(-bound, bound))
+        if kind == "dropout":
+            fault["probability"] = draw(reals(0.0, 1.0))
+            fault["seed"] = draw(st.integers(0, 2 ** 31 - 2))
+        sensor_faults.append(fault)
     knots = sorted(draw(st.lists(times, min_size=1, max_size=4, unique=True)))
     return {
         "name": draw(st.text(max_size=8)), "q0": angles[0], "q_final": angles[1],
@@ -460,6 +475,13 @@ def valid_scenarios(draw):
             "angular_frequency": reals(-1e6, 1e6), "phase": reals(-1e3, 1e3)}), max_size=3)),
         "sensor_noise": {"q_std": draw(reals(0.0, 4 * math.pi)),
                          "qd_std": draw(reals(0.0, 50.0))},
+        "sensor_faults": sensor_faults,
+        "encoder_resolution": [draw(reals(0.0, 0.1)) for _ in range(3)],
+        "velocity_filter_hz": draw(st.none() | reals(0.0, 0.5 / dt, exclude_min=True)),
+        "measurement_delay_steps": draw(st.integers(0, 1000)),
+        "actuator": {"time_constant": [draw(reals(0.0, 1.0)) for _ in range(3)],
+                     "rate_limit": draw(st.none() | st.lists(reals(0.0, 1e9, exclude_min=True),
+                                                             min_size=3, max_size=3))},
     }
 
 

@@ -1,0 +1,304 @@
+"""What the controller measures: joint sensors, their faults, quantization, filtering, delay, noise.
+
+The controller of PumaFaulty sees measured joint angles q and rates q' (observation entries
+0-5), never the true state; the reward and every metric use the true state. A measurement is
+made at the end of each control step (and at reset) by this chain, per joint:
+
+1. **Encoder**: the true angle, quantized to the scenario's ``encoder_resolution`` (rad per
+   count; 0 = ideal): ``q_m = resolution * round(q / resolution)``.
+2. **Angle faults** (``sensor_faults`` with ``signal="q"``), in the order given.
+3. **Rate**: with ``velocity_filter_hz`` None, a rate sensor reads the true q'. With a cutoff
+   f_c (Hz), the rate is estimated from the measured angle, as drives without a tachometer do:
+   the backward difference ``(q_m[k] - q_m[k-1]) / dt`` through a first-order low-pass,
+   ``v[k] = v[k-1] + beta (raw[k] - v[k-1])`` with ``beta = 1 - exp(-2 pi f_c dt)``.
+4. **Rate faults** (``signal="qd"``), in the order given.
+5. **Delay**: the controller receives the reading of ``measurement_delay_steps`` steps ago
+   (the reading at reset until then).
+6. **Noise**: the white Gaussian :class:`SensorNoise`, drawn from the env's generator.
+
+Sensor faults (joint 1-3, ``signal`` ``"q"`` or ``"qd"``, active from ``onset`` to ``end``):
+
+==============  ===========================================================  =============
+kind            reading while active                                         parameter
+==============  ===========================================================  =============
+``stuck``       frozen at its value at the first active step                 --
+``bias``        ``y + offset``                                               ``offset``
+``drift``       ``y + rate (t - onset)``                                     ``rate``
+``dropout``     the last reading again, with probability p per step          ``probability``,
+                                                                             ``seed``
+==============  ===========================================================  =============
+
+Units follow the signal: ``offset`` in rad (``q``) or rad/s (``qd``), ``rate`` in rad/s or
+rad/s^2. A dropout's draws come from a counter-based hash of (seed, fault, step), so they are
+the same in every backend, batch and thread layout, and never touch the env's generator.
+
+The laws (``sensor_reading``, ``quantize``, ``dropout_draw``, ``filtered_rate``) are plain
+functions of scalars; :mod:`puma_env.kernels` compiles them for the step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from puma_env import validation
+from puma_env.faults import fault_is_active
+from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
+from puma_env.typing import FloatArray
+from puma_env.validation import MAX_TIME
+
+__all__ = ["DRIFT", "DROPOUT", "MAX_DELAY_STEPS", "PUMA560_ENCODER_RESOLUTION", "SENSOR_BIAS",
+           "SENSOR_FAULT_KINDS", "SIGNALS", "STUCK", "SensorBias", "SensorDrift", "SensorDropout",
+           "SensorFault", "SensorNoise", "StuckSensor", "dropout_draw", "filter_gain",
+           "filtered_rate", "quantize", "sensor_fault_from_dict", "sensor_reading"]
+
+#: The measured signals a sensor fault can corrupt, with their units.
+SIGNALS = {"q": "rad", "qd": "rad/s"}
+# Kind codes of a sensor fault's table row (:meth:`SensorFault.table_row`).
+STUCK, SENSOR_BIAS, DRIFT, DROPOUT = 1, 2, 3, 4
+#: Longest measurement delay (steps): 1 s at the default 1 ms step.
+MAX_DELAY_STEPS = 1000
+#: The PUMA 560's joint encoder resolution, joints 1-3 (rad per count): 1000 counts per motor
+#: revolution (250 lines, quadrature) through the gear ratios 62.6, 107.8 and 53.7.
+PUMA560_ENCODER_RESOLUTION = tuple(2.0 * math.pi / (1000.0 * g) for g in (62.6, 107.8, 53.7))
+_HASH_MODULUS = 2147483647  # 2^31 - 1, a prime: every product below stays under 2^47
+_DROPOUT_SEED_LIMIT = _HASH_MODULUS - 1
+
+
+def quantize(value, resolution):
+    """``value`` rounded to a multiple of ``resolution`` (0: unchanged); half away from zero,
+    as a counter that counts a step once half of it is crossed."""
+    if resolution <= 0.0:
+        return value
+    counts = value / resolution
+    return resolution * (np.floor(counts + 0.5) if counts >= 0.0 else -np.floor(0.5 - counts))
+
+
+def dropout_draw(seed, stream, step):
+    """A uniform number in [0, 1) from (seed, stream, step): a counter-based hash.
+
+    Integer arithmetic only, modulo the prime 2^31 - 1 with xor-shifts between the
+    multiplications (a MINSTD-style mix), so plain Python and numba give the same number.
+    """
+    h = (seed % _HASH_MODULUS) + 1
+    for salt in (stream, step, 0x5BD1E995 % _HASH_MODULUS):
+        h = (h * 48271 + salt) % _HASH_MODULUS
+        h ^= h >> 13
+        h = (h * 69621) % _HASH_MODULUS
+        h ^= h >> 11
+        h = (h * 48271) % _HASH_MODULUS
+    return h / _HASH_MODULUS
+
+
+def sensor_reading(code, y, t, onset, value, seed, stream, step, held, last):
+    """The reading a faulty sensor gives for the reading ``y``, by kind code (while active).
+
+    ``held`` is the value a stuck sensor froze; ``last`` the previous step's reading; ``stream``
+    the fault's index (its own dropout draws).
+    """
+    if code == STUCK:
+        return held
+    if code == SENSOR_BIAS:
+        return y + value
+    if code == DRIFT:
+        return y + value * max(t - onset, 0.0)
+    if dropout_draw(seed, stream, step) < value:  # DROPOUT
+        return last
+    return y
+
+
+def filter_gain(cutoff_hz, dt):
+    """beta of the rate filter, ``1 - exp(-2 pi f_c dt)``; 0 for no filter (a rate sensor)."""
+    if cutoff_hz <= 0.0:
+        return 0.0
+    return 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * dt)
+
+
+def filtered_rate(q_now, q_before, rate_before, beta, dt):
+    """The rate estimate from two measured angles: backward difference, first-order low-pass."""
+    return rate_before + beta * ((q_now - q_before) / dt - rate_before)
+
+
+# --- sensor faults as data ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """Base of the sensor fault kinds: a joint (1-3), a signal, an onset and an optional end."""
+
+    joint: int
+    onset: float
+    end: float | None = None
+    signal: str = "q"
+    kind: ClassVar[str] = ""
+    code: ClassVar[int] = 0
+
+    def __post_init__(self) -> None:
+        onset = validation.real("onset", self.onset, 0.0, MAX_TIME, unit="s")
+        end = None if self.end is None else validation.real(
+            "end", self.end, onset, MAX_TIME, open_low=True, unit="s", reason="after the onset")
+        if not (isinstance(self.signal, str) and self.signal in SIGNALS):
+            raise validation.FieldError("signal", f"must be one of {sorted(SIGNALS)}, got "
+                                                  f"{validation.show(self.signal)}")
+        validation.assign(self, joint=validation.joint("joint", self.joint), onset=onset, end=end)
+
+    @property
+    def unit(self) -> str:
+        """Unit of the corrupted signal."""
+        return SIGNALS[self.signal]
+
+    @property
+    def parameters(self) -> tuple[float, float]:
+        """The (value, seed) of :func:`sensor_reading` for this fault."""
+        return 0.0, 0.0
+
+    def table_row(self) -> tuple[float, ...]:
+        """The fault as numbers: (code, signal index 0-5, onset, end or inf, value, seed)."""
+        signal = (self.joint - 1) + (3 if self.signal == "qd" else 0)
+        end = math.inf if self.end is None else self.end
+        return (self.code, signal, self.onset, end, *self.parameters)
+
+    def is_active(self, t: float) -> bool:
+        """Whether the fault acts at time ``t`` (s)."""
+        return bool(fault_is_active(t, self.onset, math.inf if self.end is None else self.end))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, **asdict(self)}
+
+
+def _bound(signal: str) -> float:
+    return MAX_JOINT_ANGLE if signal == "q" else MAX_JOINT_RATE
+
+
+@dataclass(frozen=True)
+class StuckSensor(SensorFault):
+    """The reading freezes at its value at the onset."""
+
+    kind: ClassVar[str] = "stuck"
+    code: ClassVar[int] = STUCK
+
+
+@dataclass(frozen=True)
+class SensorBias(SensorFault):
+    """A constant offset on the reading (rad for ``q``, rad/s for ``qd``)."""
+
+    offset: float = 0.0
+    kind: ClassVar[str] = "bias"
+    code: ClassVar[int] = SENSOR_BIAS
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        bound = _bound(self.signal)
+        validation.assign(self, offset=validation.real(
+            "offset", self.offset, -bound, bound, unit=self.unit, reason="the observation's range"))
+
+    @property
+    def parameters(self) -> tuple[float, float]:
+        return self.offset, 0.0
+
+
+@dataclass(frozen=True)
+class SensorDrift(SensorFault):
+    """An offset growing linearly from the onset (rad/s for ``q``, rad/s^2 for ``qd``)."""
+
+    rate: float = 0.0
+    kind: ClassVar[str] = "drift"
+    code: ClassVar[int] = DRIFT
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        bound = _bound(self.signal)
+        validation.assign(self, rate=validation.real(
+            "rate", self.rate, -bound, bound, unit=f"{self.unit}/s",
+            reason="the observation's range in at most one second"))
+
+    @property
+    def parameters(self) -> tuple[float, float]:
+        return self.rate, 0.0
+
+
+@dataclass(frozen=True)
+class SensorDropout(SensorFault):
+    """Each step, with ``probability``, the reading repeats the last one (a lost sample)."""
+
+    probability: float = 0.0
+    seed: int = 0
+    kind: ClassVar[str] = "dropout"
+    code: ClassVar[int] = DROPOUT
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        validation.assign(
+            self, probability=validation.real("probability", self.probability, 0.0, 1.0),
+            seed=validation.integer("seed", self.seed, 0, _DROPOUT_SEED_LIMIT))
+
+    @property
+    def parameters(self) -> tuple[float, float]:
+        return self.probability, float(self.seed)
+
+
+SENSOR_FAULT_KINDS: dict[str, type[SensorFault]] = {
+    cls.kind: cls for cls in (StuckSensor, SensorBias, SensorDrift, SensorDropout)}
+
+
+def sensor_fault_from_dict(data: Mapping[str, Any]) -> SensorFault:
+    """Build a sensor fault from ``{"kind": "stuck", "joint": 2, "signal": "q", "onset": 3}``.
+
+    Raises
+    ------
+    puma_env.validation.FieldError
+        A ValueError naming the bad field; ``kind`` is required.
+    """
+    kind = data.get("kind") if isinstance(data, Mapping) else None
+    if not (isinstance(kind, str) and kind in SENSOR_FAULT_KINDS):
+        raise validation.FieldError("kind", f"must be one of {sorted(SENSOR_FAULT_KINDS)}, "
+                                            f"got {validation.show(kind)}")
+    cls = SENSOR_FAULT_KINDS[kind]
+    return cls(**validation.arguments(cls, data, f"a {kind} sensor fault", reserved=("kind",)))
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Additive white Gaussian noise on the measured joint angles and rates (off by default).
+
+    Parameters
+    ----------
+    q_std : float
+        Standard deviation on each measured angle (rad).
+    qd_std : float
+        Standard deviation on each measured rate (rad/s).
+    """
+
+    q_std: float = 0.0
+    qd_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        validation.assign(
+            self, q_std=validation.real("q_std", self.q_std, 0.0, MAX_JOINT_ANGLE, unit="rad",
+                                        reason="the observation's range"),
+            qd_std=validation.real("qd_std", self.qd_std, 0.0, MAX_JOINT_RATE, unit="rad/s",
+                                   reason="the observation's range"))
+
+    @property
+    def enabled(self) -> bool:
+        return self.q_std > 0.0 or self.qd_std > 0.0
+
+    def measure(self, q: FloatArray, qd: FloatArray,
+                rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+        """Noisy measurements of ``q`` and ``qd``, drawn from ``rng``."""
+        if not self.enabled:
+            return q.copy(), qd.copy()
+        return (q + self.q_std * rng.standard_normal(q.shape),
+                qd + self.qd_std * rng.standard_normal(qd.shape))
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "SensorNoise":
+        """The noise of a dict ``{"q_std": ..., "qd_std": ...}``; missing keys default."""
+        return validation.build(cls, data, "the sensor noise")
