@@ -253,14 +253,14 @@ class PumaFaultyEnv(gym.Env):
             scenario = source if isinstance(source, Scenario) else source(rng)
             return apply_overrides(scenario, self._dt_override, self._torque_limit_override)
 
-    def _start(self, scenario: Scenario) -> FloatArray:
+    def _start(self, scenario: Scenario, noise_key: int = 0) -> FloatArray:
         """Put the arm at rest at the start of ``scenario``; returns the reset output row.
 
         Either raises before changing anything (:meth:`kernels.ArmBatch.load` checks before it
         writes) or starts the episode.
         """
         out = np.zeros((1, kernels.OUT_SIZE))
-        self._arms.load(0, scenario)
+        self._arms.load(0, scenario, noise_key)
         self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
         self._wrist_path: list[FloatArray] = []
@@ -292,7 +292,7 @@ class PumaFaultyEnv(gym.Env):
             scenario = self._draw(source, self.np_random)
             with validation.within("scenario"):
                 require_torque_limit(scenario, self.action_space.high)
-            row = self._start(scenario)
+            row = self._start(scenario, kernels.noise_key(scenario, self.np_random))
         except BaseException:  # undo the seeding, whatever stopped the reset, and re-raise
             generator, self._np_random_seed, state = saved_rng
             self._np_random = generator
@@ -329,17 +329,13 @@ class PumaFaultyEnv(gym.Env):
         return self._step_fn(deriv, t, x, scenario.dt)
 
     def _read(self, row: FloatArray) -> tuple[FloatArray, dict[str, Any]]:
-        """The observation and the info of an output row, the sensor noise drawn in.
+        """The observation and the info of an output row.
 
         Info is ground truth for logging and evaluation (controllers must not read it): the
         arrays are views of ``row``. State-like entries are at ``time`` (after the step);
         torque entries describe the step just taken, which started at ``step_start_time``.
         """
         obs = row[kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
-        noise = self.scenario.sensor_noise
-        if noise.enabled:
-            obs[:3], obs[3:6] = noise.measure(obs[:3], obs[3:6], self.np_random)
-            np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
         info: dict[str, Any] = {key: row[col] for key, col in kernels.INFO_COLUMNS.items()}
         for key in ("time", "step_start_time", "payload_mass"):
             info[key] = float(info[key])

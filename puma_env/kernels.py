@@ -44,7 +44,7 @@ from puma_env.typing import BoolArray, FloatArray
 __all__ = ["DIVERGENCE_LIMITS", "INFO_COLUMNS", "MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "OUT_SIZE",
            "PARALLEL_MIN_ROWS", "ArmBatch", "akb_acceleration", "akb_inverse_dynamics",
            "begin_step", "cycloid", "deliver", "disturbance_torque", "finish_step", "jit_kernel",
-           "measure", "payload_mass", "rk4_arm", "run_in_blocks"]
+           "measure", "noise_key", "payload_mass", "rk4_arm", "run_in_blocks"]
 
 _DYNAMICS = compile_functions(dynamics, (
     "_akb_mass", "_akb_velocity_coefficients", "_akb_velocity_torque", "_akb_gravity",
@@ -60,10 +60,10 @@ cycloid = jit(reference.cycloid)
 fault_is_active = jit(fault_models.fault_is_active)
 faulty_torque = jit(fault_models.faulty_torque)  # eq. (5) and its kin
 actuator_output = jit(actuator_models.actuator_output)
-_SENSORS = compile_functions(sensor_models, ("quantize", "dropout_draw", "sensor_reading",
-                                             "filtered_rate"))
-quantize, sensor_reading, filtered_rate = (_SENSORS[name] for name in (
-    "quantize", "sensor_reading", "filtered_rate"))
+_SENSORS = compile_functions(sensor_models, ("quantize", "uniform_draw", "normal_pair",
+                                             "sensor_reading", "filtered_rate"))
+quantize, normal_pair, sensor_reading, filtered_rate = (_SENSORS[name] for name in (
+    "quantize", "normal_pair", "sensor_reading", "filtered_rate"))
 
 #: Divergence limits on |q| (rad) and |q'| (rad/s): beyond them a run has diverged.
 DIVERGENCE_LIMITS = np.array([MAX_JOINT_ANGLE] * 3 + [MAX_JOINT_RATE] * 3)
@@ -86,7 +86,9 @@ P_RESOLUTION = 24  # 24..26: encoder resolution (rad; 0: ideal)
 P_FILTER_GAIN = 27  # rate filter gain beta (0: a rate sensor)
 P_DELAY = 28  # measurement delay (steps)
 P_NUM_SENSOR_FAULTS = 29  # sensor faults in use
-P_SIZE = 30
+P_NOISE = 30  # 30..31: standard deviations of the noise on q (rad) and q' (rad/s)
+P_NOISE_KEY = 32  # key of this episode's noise draws
+P_SIZE = 33
 
 # Fault table rows (actuator and sensor): six numbers, see table_row() of each fault class.
 FAULT_SIZE = 6
@@ -272,8 +274,8 @@ def measure(out, i, params, sensor_faults, x, step, time, memory, delay, startin
     """The measurement chain of :mod:`puma_env.sensors` for arm ``i`` at ``step`` (``time``).
 
     Encoder quantization, angle faults, the rate (sensor or filtered difference), rate faults
-    into ``out[i, OUT_READING:+6]``; then the delay line, whose output goes to the measured
-    entries of the observation ``out[i, OUT_OBS:+6]`` (not yet clipped). ``starting``: the
+    into ``out[i, OUT_READING:+6]``; then the delay line, whose output plus the Gaussian noise
+    goes to the measured entries of the observation ``out[i, OUT_OBS:+6]`` (not yet clipped). ``starting``: the
     reset's measurement, which fills the delay line and starts the rate filter at rest.
     """
     dt = params[i, P_DT]
@@ -308,6 +310,8 @@ def measure(out, i, params, sensor_faults, x, step, time, memory, delay, startin
         memory[i, S_STUCK + s] = 1.0 if stuck else 0.0
         out[i, OUT_READING + s] = y
     slots = int(params[i, P_DELAY]) + 1
+    noisy = params[i, P_NOISE] > 0.0 or params[i, P_NOISE + 1] > 0.0
+    key = int(params[i, P_NOISE_KEY])
     for s in range(6):
         memory[i, S_LAST + s] = out[i, OUT_READING + s]
         if starting:
@@ -316,6 +320,11 @@ def measure(out, i, params, sensor_faults, x, step, time, memory, delay, startin
         else:
             delay[i, step % slots, s] = out[i, OUT_READING + s]
         out[i, OUT_OBS + s] = delay[i, (step + 1) % slots, s]
+    if noisy:  # signals 0-2 are angles, 3-5 rates
+        for pair in range(3):
+            z1, z2 = normal_pair(key, pair, step)
+            out[i, OUT_OBS + 2 * pair] += params[i, P_NOISE + (2 * pair) // 3] * z1
+            out[i, OUT_OBS + 2 * pair + 1] += params[i, P_NOISE + (2 * pair + 1) // 3] * z2
 
 
 @jit
@@ -495,11 +504,11 @@ class ArmBatch:
         self.delay = np.zeros((n, 1, 6))
         self._all = np.ones(n, dtype=bool)
 
-    def load(self, i: int, scenario: Scenario) -> None:
+    def load(self, i: int, scenario: Scenario, noise_key: int = 0) -> None:
         """Give arm ``i`` the scenario's tables (its state is left to :meth:`reset`).
 
-        Checks every fault's kind before writing anything (``ValueError`` for a kind the
-        tables do not know).
+        ``noise_key`` keys the episode's sensor noise draws. Checks every fault's kind before
+        writing anything (``ValueError`` for a kind the tables do not know).
         """
         faults = _rows(scenario.faults, FAULT_KINDS, "faults")
         sensor_faults = _rows(scenario.sensor_faults, SENSOR_FAULT_KINDS, "sensor_faults")
@@ -532,6 +541,8 @@ class ArmBatch:
                                                                                 scenario.dt)
         p[P_DELAY] = delay
         p[P_NUM_SENSOR_FAULTS] = len(sensor_faults)
+        p[P_NOISE], p[P_NOISE + 1] = scenario.sensor_noise.q_std, scenario.sensor_noise.qd_std
+        p[P_NOISE_KEY] = noise_key
 
     def copy_arm(self, source: int) -> None:
         """Give every arm the tables of arm ``source``."""
@@ -567,6 +578,14 @@ class ArmBatch:
                            dtype=np.float64)
         finish_step(i, self.params, self.knots, self.sines, self.sensor_faults, self.x, x_new,
                     self.steps, self.memory, self.delay, torque_cost, out, self.bounds)
+
+
+def noise_key(scenario: Scenario, rng: Any) -> int:
+    """The key of an episode's sensor noise, drawn from the env's ``rng`` at its reset; 0, and
+    nothing drawn, for a scenario without noise."""
+    if not scenario.sensor_noise.enabled:
+        return 0
+    return int(rng.integers(0, sensor_models.MAX_SEED + 1))
 
 
 def _rows(faults: Sequence[Any], kinds: dict[str, type], path: str) -> FloatArray:

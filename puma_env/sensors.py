@@ -14,7 +14,8 @@ made at the end of each control step (and at reset) by this chain, per joint:
 4. **Rate faults** (``signal="qd"``), in the order given.
 5. **Delay**: the controller receives the reading of ``measurement_delay_steps`` steps ago
    (the reading at reset until then).
-6. **Noise**: the white Gaussian :class:`SensorNoise`, drawn from the env's generator.
+6. **Noise**: the white Gaussian :class:`SensorNoise`, from counter-based draws
+   (:func:`normal_pair`) keyed by a number the env draws from its generator at each reset.
 
 Sensor faults (joint 1-3, ``signal`` ``"q"`` or ``"qd"``, active from ``onset`` to ``end``):
 
@@ -29,11 +30,12 @@ kind            reading while active                                         par
 ==============  ===========================================================  =============
 
 Units follow the signal: ``offset`` in rad (``q``) or rad/s (``qd``), ``rate`` in rad/s or
-rad/s^2. A dropout's draws come from a counter-based hash of (seed, fault, step), so they are
-the same in every backend, batch and thread layout, and never touch the env's generator.
+rad/s^2. A dropout's draws come from a counter-based hash of (seed, fault, step)
+(:func:`uniform_draw`), and the noise's from one of (reset key, signal, step): the same in
+every backend, batch and thread layout.
 
-The laws (``sensor_reading``, ``quantize``, ``dropout_draw``, ``filtered_rate``) are plain
-functions of scalars; :mod:`puma_env.kernels` compiles them for the step.
+The laws (``sensor_reading``, ``quantize``, ``uniform_draw``, ``normal_pair``,
+``filtered_rate``) are plain functions of scalars; :mod:`puma_env.kernels` compiles them.
 """
 
 from __future__ import annotations
@@ -48,13 +50,12 @@ import numpy as np
 from puma_env import validation
 from puma_env.faults import fault_is_active
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
-from puma_env.typing import FloatArray
 from puma_env.validation import MAX_TIME
 
-__all__ = ["DRIFT", "DROPOUT", "MAX_DELAY_STEPS", "PUMA560_ENCODER_RESOLUTION", "SENSOR_BIAS",
+__all__ = ["DRIFT", "DROPOUT", "MAX_DELAY_STEPS", "MAX_SEED", "PUMA560_ENCODER_RESOLUTION", "SENSOR_BIAS",
            "SENSOR_FAULT_KINDS", "SIGNALS", "STUCK", "SensorBias", "SensorDrift", "SensorDropout",
-           "SensorFault", "SensorNoise", "StuckSensor", "dropout_draw", "filter_gain",
-           "filtered_rate", "quantize", "sensor_fault_from_dict", "sensor_reading"]
+           "SensorFault", "SensorNoise", "StuckSensor", "filter_gain", "filtered_rate",
+           "normal_pair", "quantize", "sensor_fault_from_dict", "sensor_reading", "uniform_draw"]
 
 #: The measured signals a sensor fault can corrupt, with their units.
 SIGNALS = {"q": "rad", "qd": "rad/s"}
@@ -66,7 +67,8 @@ MAX_DELAY_STEPS = 1000
 #: revolution (250 lines, quadrature) through the gear ratios 62.6, 107.8 and 53.7.
 PUMA560_ENCODER_RESOLUTION = tuple(2.0 * math.pi / (1000.0 * g) for g in (62.6, 107.8, 53.7))
 _HASH_MODULUS = 2147483647  # 2^31 - 1, a prime: every product below stays under 2^47
-_DROPOUT_SEED_LIMIT = _HASH_MODULUS - 1
+#: Largest seed of a dropout and largest noise key (the hash works modulo 2^31 - 1).
+MAX_SEED = _HASH_MODULUS - 1
 
 
 def quantize(value, resolution):
@@ -78,11 +80,12 @@ def quantize(value, resolution):
     return resolution * (np.floor(counts + 0.5) if counts >= 0.0 else -np.floor(0.5 - counts))
 
 
-def dropout_draw(seed, stream, step):
+def uniform_draw(seed, stream, step):
     """A uniform number in [0, 1) from (seed, stream, step): a counter-based hash.
 
     Integer arithmetic only, modulo the prime 2^31 - 1 with xor-shifts between the
-    multiplications (a MINSTD-style mix), so plain Python and numba give the same number.
+    multiplications (a MINSTD-style mix), so plain Python and numba give the same number; its
+    resolution is 2^-31.
     """
     h = (seed % _HASH_MODULUS) + 1
     for salt in (stream, step, 0x5BD1E995 % _HASH_MODULUS):
@@ -92,6 +95,15 @@ def dropout_draw(seed, stream, step):
         h ^= h >> 11
         h = (h * 48271) % _HASH_MODULUS
     return h / _HASH_MODULUS
+
+
+def normal_pair(key, pair, step):
+    """Two independent standard normal numbers from (key, pair, step): Box-Muller on two
+    :func:`uniform_draw` (streams 2 pair and 2 pair + 1). |z| < 6.6 by the uniforms'
+    resolution: the tails beyond 6.6 sigma (a 4e-11 chance) are cut."""
+    radius = np.sqrt(-2.0 * np.log(1.0 - uniform_draw(key, 2 * pair, step)))
+    angle = 2.0 * np.pi * uniform_draw(key, 2 * pair + 1, step)
+    return radius * np.cos(angle), radius * np.sin(angle)
 
 
 def sensor_reading(code, y, t, onset, value, seed, stream, step, held, last):
@@ -106,7 +118,7 @@ def sensor_reading(code, y, t, onset, value, seed, stream, step, held, last):
         return y + value
     if code == DRIFT:
         return y + value * max(t - onset, 0.0)
-    if dropout_draw(seed, stream, step) < value:  # DROPOUT
+    if uniform_draw(seed, stream, step) < value:  # DROPOUT
         return last
     return y
 
@@ -234,7 +246,7 @@ class SensorDropout(SensorFault):
         super().__post_init__()
         validation.assign(
             self, probability=validation.real("probability", self.probability, 0.0, 1.0),
-            seed=validation.integer("seed", self.seed, 0, _DROPOUT_SEED_LIMIT))
+            seed=validation.integer("seed", self.seed, 0, MAX_SEED))
 
     @property
     def parameters(self) -> tuple[float, float]:
@@ -265,6 +277,10 @@ def sensor_fault_from_dict(data: Mapping[str, Any]) -> SensorFault:
 class SensorNoise:
     """Additive white Gaussian noise on the measured joint angles and rates (off by default).
 
+    Added last in the measurement chain (after the delay); the draws are :func:`normal_pair`
+    of a key the env draws from its generator at each reset (only when the noise is on, so a
+    noise-free run leaves the generator as it was).
+
     Parameters
     ----------
     q_std : float
@@ -286,14 +302,6 @@ class SensorNoise:
     @property
     def enabled(self) -> bool:
         return self.q_std > 0.0 or self.qd_std > 0.0
-
-    def measure(self, q: FloatArray, qd: FloatArray,
-                rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-        """Noisy measurements of ``q`` and ``qd``, drawn from ``rng``."""
-        if not self.enabled:
-            return q.copy(), qd.copy()
-        return (q + self.q_std * rng.standard_normal(q.shape),
-                qd + self.qd_std * rng.standard_normal(qd.shape))
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)

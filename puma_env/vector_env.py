@@ -142,9 +142,6 @@ class PumaFaultyVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * n
         #: The current scenario of each arm.
         self.scenarios: list[Scenario] = [first] * n
-        self._noisy = np.zeros(n, dtype=bool)
-        #: Per arm, the sensor noise's standard deviations on q (3) and q' (3).
-        self._noise_std = np.zeros((n, 6))
         self._ended = np.zeros(n, dtype=bool)
         # Until reset() draws each arm's own, every arm has the first scenario, at rest.
         arms = self._arms
@@ -196,8 +193,8 @@ class PumaFaultyVectorEnv(VectorEnv):
                     scenario = self._draw(i, rng)
                     require_torque_limit(scenario, self.single_action_space.high)
                 drawn.append(scenario)
-            for i, scenario in zip(indices, drawn):
-                arms.load(i, scenario)  # refuses a fault kind it cannot compile
+            for i, rng, scenario in zip(indices, rngs, drawn):
+                arms.load(i, scenario, kernels.noise_key(scenario, rng))
         except BaseException:  # put everything back, whatever stopped the reset, and re-raise
             for rng, state in zip(rngs, states):
                 rng.bit_generator.state = state
@@ -208,30 +205,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         for i, rng, scenario in zip(indices, rngs, drawn):
             self._rngs[i] = rng
             self.scenarios[i] = scenario
-            self._noisy[i] = scenario.sensor_noise.enabled
-            noise = scenario.sensor_noise
-            self._noise_std[i] = [noise.q_std] * 3 + [noise.qd_std] * 3
         arms.reset(mask, out)
-        if self._noisy.any():
-            self._measure(indices, out)
-
-    def _measure(self, indices: NDArray[np.intp], out: FloatArray) -> None:
-        """Sensor noise on the observed q, q' of the noisy arms among ``indices``.
-
-        Each arm draws its six normals (q, then q') from its own generator, as
-        :meth:`puma_env.sensors.SensorNoise.measure` does in the single env (one draw of six
-        is the same stream as two of three), and adds them to the measurement the step wrote;
-        the arithmetic runs on all the arms at once.
-        """
-        noisy = indices[self._noisy[indices]]
-        if noisy.size == 0:
-            return
-        normals = np.array([self._rngs[i].standard_normal(6) for i in noisy])
-        obs_high = self.single_observation_space.high
-        obs = out[noisy, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
-        obs[:, :6] += self._noise_std[noisy] * normals
-        out[noisy, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE] = np.clip(obs, -obs_high,
-                                                                         obs_high)
 
     # --- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
@@ -305,8 +279,6 @@ class PumaFaultyVectorEnv(VectorEnv):
         if frozen is not None and frozen.any():  # ended arms stay as they ended
             out[frozen] = self._last_out[frozen]
             out[frozen, kernels.OUT_REWARD] = 0.0
-        if self._noisy.any():
-            self._measure(np.flatnonzero(active), out)
         if resetting is not None and resetting.any():
             indices = np.flatnonzero(resetting)
             self._begin(indices, [None] * len(indices), out, resetting)

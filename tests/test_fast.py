@@ -21,7 +21,9 @@ from gymnasium.vector import AutoresetMode
 import puma_env
 from puma_env import dynamics, kernels, scenarios, split_observation
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
-from puma_env.sensors import SensorNoise
+from puma_env.actuator import ActuatorDynamics
+from puma_env.sensors import (SensorBias, SensorDrift, SensorDropout, SensorNoise,
+                              StuckSensor)
 from puma_env.integrators import rk4_step
 from puma_env.payload import PayloadSchedule
 from puma_env.plant import arm_derivative
@@ -182,7 +184,13 @@ def test_backend_selection_and_errors():
 #: Short scenarios of different lengths, so episodes end and restart at different steps.
 VECTOR_SCENARIOS = [
     compressed_paper(duration=0.25),
-    scenarios.nominal().replace(duration=0.03, sensor_noise=SensorNoise(1e-3, 1e-2)),
+    scenarios.nominal().replace(  # noise and every measurement and drive option
+        duration=0.03, sensor_noise=SensorNoise(1e-3, 1e-2), encoder_resolution=1e-4,
+        velocity_filter_hz=100.0, measurement_delay_steps=2,
+        actuator=ActuatorDynamics(time_constant=2e-3, rate_limit=1e5),
+        sensor_faults=(StuckSensor(1, 0.01, 0.02), SensorBias(2, 0.0, None, "qd", 0.1),
+                       SensorDrift(3, 0.005, None, "q", 0.5),
+                       SensorDropout(2, 0.0, None, "q", 0.3, seed=1))),
     scenarios.paper().replace(
         name="locking", duration=0.04, t_final=0.03,
         payload=PayloadSchedule((0.0, 0.02), (10.0, 3.0)),

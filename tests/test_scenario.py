@@ -99,17 +99,6 @@ def test_incipient_bias_ramps():
     np.testing.assert_allclose(vals, [0.0, 0.0, 50.0, 100.0, 100.0])
 
 
-def test_sensor_noise_statistics_and_default_off():
-    rng = np.random.default_rng(0)
-    q, qd = np.zeros(3), np.ones(3)
-    mq, mqd = SensorNoise().measure(q, qd, rng)
-    np.testing.assert_array_equal(mq, q)
-    np.testing.assert_array_equal(mqd, qd)
-    noise = SensorNoise(q_std=1e-3, qd_std=1e-2)
-    samples = np.array([noise.measure(q, qd, rng)[0] for _ in range(4000)])
-    assert abs(samples.std() - 1e-3) < 5e-5
-
-
 def test_payload_schedule_is_piecewise_linear_and_constant_outside():
     payload = PayloadSchedule((0.0, 4.0, 6.0), (10.0, 10.0, 2.0))
     np.testing.assert_allclose(payload.mass(np.array([0.0, 3.0, 5.0, 6.0, 50.0])),

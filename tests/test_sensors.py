@@ -19,7 +19,7 @@ from puma_env.actuator import ActuatorDynamics
 from puma_env.env import PumaFaultyEnv
 from puma_env.faults import BiasFault, LockInPlace
 from puma_env.sensors import (PUMA560_ENCODER_RESOLUTION, SensorBias, SensorDrift, SensorDropout,
-                              StuckSensor, dropout_draw)
+                              SensorNoise, StuckSensor, normal_pair, uniform_draw)
 
 DT = 1e-3
 BASE = scenarios.nominal().replace(duration=0.4, t_final=0.4)
@@ -112,15 +112,52 @@ def test_dropout_repeats_the_last_reading_at_the_rate_asked_for():
     assert abs(both - probability ** 2) < 4 * math.sqrt(probability ** 2 / n)
 
 
-def test_the_dropout_draws_are_uniform_and_depend_on_seed_stream_and_step():
-    draws = np.array([dropout_draw(11, 0, k) for k in range(20000)])
+def test_the_counter_based_draws_are_uniform_and_depend_on_seed_stream_and_step():
+    draws = np.array([uniform_draw(11, 0, k) for k in range(20000)])
     assert draws.min() >= 0.0 and draws.max() < 1.0
     counts, _ = np.histogram(draws, bins=10, range=(0.0, 1.0))
     expected = len(draws) / 10
     chi2 = np.sum((counts - expected) ** 2 / expected)
     assert chi2 < 27.9  # 99.9 % quantile of chi-square with 9 degrees of freedom
     assert abs(np.corrcoef(draws[1:], draws[:-1])[0, 1]) < 4 / math.sqrt(len(draws))
-    assert dropout_draw(11, 1, 5) != dropout_draw(11, 0, 5) != dropout_draw(12, 0, 5)
+    assert uniform_draw(11, 1, 5) != uniform_draw(11, 0, 5) != uniform_draw(12, 0, 5)
+
+
+def test_the_normal_draws_are_standard_normal():
+    pairs = np.array([normal_pair(5, 2, k) for k in range(10000)])
+    assert abs(np.corrcoef(pairs.T)[0, 1]) < 4 / math.sqrt(len(pairs))
+    z = pairs.ravel()
+    n = len(z)
+    assert abs(z.mean()) < 4 / math.sqrt(n)
+    assert abs(z.std() - 1.0) < 4 / math.sqrt(2 * n)
+    counts, _ = np.histogram(z, bins=[-np.inf, -1.0, 0.0, 1.0, np.inf])
+    expected = n * np.array([0.158655, 0.341345, 0.341345, 0.158655])  # the normal's quarters
+    assert np.sum((counts - expected) ** 2 / expected) < 16.3  # chi-square, 3 dof, 99.9 %
+
+
+def test_sensor_noise_is_white_with_the_stated_deviations_and_off_by_default():
+    obs, x, _, _ = record(BASE)
+    np.testing.assert_array_equal(obs[:, :6], x)
+    noise = SensorNoise(q_std=1e-3, qd_std=2e-2)
+    obs, x, _, _ = record(BASE.replace(duration=3.0, t_final=3.0, sensor_noise=noise))
+    error = obs[:, :6] - x
+    n = len(error)
+    np.testing.assert_allclose(error.std(axis=0), [1e-3] * 3 + [2e-2] * 3,
+                               rtol=4 / math.sqrt(2 * n))
+    correlation = np.corrcoef(error.T)
+    off_diagonal = correlation[~np.eye(6, dtype=bool)]
+    assert np.abs(off_diagonal).max() < 4 / math.sqrt(n)  # independent signals
+    lag = [np.corrcoef(error[1:, s], error[:-1, s])[0, 1] for s in range(6)]
+    assert np.abs(lag).max() < 4 / math.sqrt(n)  # white
+
+
+def test_the_noise_key_comes_from_the_env_generator_at_each_reset():
+    env = PumaFaultyEnv(scenario=BASE.replace(sensor_noise=SensorNoise(q_std=1e-3)))
+    first = env.reset(seed=3)[0]
+    again = env.reset(seed=3)[0]
+    other = env.reset()[0]
+    np.testing.assert_array_equal(first, again)
+    assert np.any(first[:3] != other[:3])
 
 
 def test_the_filtered_rate_is_the_low_passed_difference_of_the_measured_angle():
