@@ -28,6 +28,7 @@ from typing import ClassVar
 import numpy as np
 
 from agents.base import Controller, PositiveJointGains, Tunable, register
+from puma_env.scenario import DEFAULT_TORQUE_LIMIT
 
 __all__ = ["PID", "PIDGains", "pid_law"]
 
@@ -55,7 +56,7 @@ class PIDGains(PositiveJointGains):
     kp: Triple = (3840.0, 8880.0, 1440.0)  # N m/rad, 3 m omega^2
     ki: Triple = (25600.0, 59200.0, 9600.0)  # N m/(rad s), m omega^3
     kd: Triple = (192.0, 444.0, 72.0)  # N m s/rad, 3 m omega
-    torque_limit: Triple = (400.0, 400.0, 400.0)  # N m, saturation assumed by the anti-windup
+    torque_limit: Triple = DEFAULT_TORQUE_LIMIT  # N m, the saturation the anti-windup assumes
 
     #: The joint ratios are the inertias m_j of the pole placement: kept. Four decades each
     #: way (K_i: six, since it scales as omega^3); the torque limit is the plant's, not tuned.

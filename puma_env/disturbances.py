@@ -13,6 +13,8 @@ from puma_env import validation
 from puma_env.validation import MAX_TORQUE
 from puma_env.typing import FloatArray
 
+__all__ = ["MAX_ANGULAR_FREQUENCY", "Disturbance", "SinusoidalTorque", "paper_disturbance"]
+
 #: Fastest disturbance component (rad/s), 1600 times the paper's 100 Hz; with times up to
 #: 1e6 s the sine's argument stays far from overflow.
 MAX_ANGULAR_FREQUENCY = 1e6

@@ -21,14 +21,18 @@ Units are SI throughout: rad, rad/s, rad/s^2, N m, kg, m.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from puma_env.typing import FloatArray
+
+__all__ = ["AKB_GRAVITY", "AKB_INERTIA", "AKB_MOTOR_INERTIA", "LINK_A2", "LINK_A3", "LINK_D2",
+           "LINK_D3", "LINK_D4", "STANDARD_GRAVITY", "AKB1986Model", "ArmModel",
+           "akb_acceleration", "akb_inverse_dynamics", "arm_skeleton", "make_model"]
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the paper's g = [0, 0, 9.81] (eq. 2)
 

@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from puma_env import kernels, scenarios, validation
+from puma_env import batch, kernels, scenarios, validation
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
@@ -21,6 +21,9 @@ from puma_env.plant import arm_derivative
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
+
+__all__ = ["BACKENDS", "MAX_REWARD_WEIGHT", "PumaFaultyEnv", "RewardWeights", "apply_overrides",
+           "observation_space", "require_torque_limit", "resolve_backend", "reward_weights_from"]
 
 BACKENDS = ("auto", "numba", "numpy")
 #: Largest reward weight: with the largest errors a run can have, the cost stays finite.
@@ -239,7 +242,7 @@ class PumaFaultyEnv(gym.Env):
         self.action_space = spaces.Box(-limit, limit, dtype=np.float32)
         self.observation_space = observation_space()
         # The arm's state lives in this batch of one, for both backends.
-        self._arms = kernels.ArmBatch(1, self.observation_space.high,
+        self._arms = batch.ArmBatch(1, self.observation_space.high,
                                       astuple(self.reward_weights))
         self._x = self._arms.x[0]  # the true state [q, q'], a view updated in place
         self._renderer = None
@@ -256,7 +259,7 @@ class PumaFaultyEnv(gym.Env):
     def _start(self, scenario: Scenario, noise_key: int = 0) -> FloatArray:
         """Put the arm at rest at the start of ``scenario``; returns the reset output row.
 
-        Either raises before changing anything (:meth:`kernels.ArmBatch.load` checks before it
+        Either raises before changing anything (:meth:`batch.ArmBatch.load` checks before it
         writes) or starts the episode.
         """
         out = np.zeros((1, kernels.OUT_SIZE))
@@ -292,7 +295,7 @@ class PumaFaultyEnv(gym.Env):
             scenario = self._draw(source, self.np_random)
             with validation.within("scenario"):
                 require_torque_limit(scenario, self.action_space.high)
-            row = self._start(scenario, kernels.noise_key(scenario, self.np_random))
+            row = self._start(scenario, batch.noise_key(scenario, self.np_random))
         except BaseException:  # undo the seeding, whatever stopped the reset, and re-raise
             generator, self._np_random_seed, state = saved_rng
             self._np_random = generator

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from puma_env import kernels
+from puma_env import batch, kernels
 from puma_env.compiling import jit
 from puma_env.disturbances import Disturbance
 from puma_env.dynamics import make_model
@@ -58,6 +58,9 @@ from puma_env.faults import LockInPlace, fault_is_active, faulty_torque
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import Scenario
 from puma_env.typing import FloatArray
+
+__all__ = ["CONTROL_BANDWIDTH", "Feasibility", "Shortfall", "feasibility", "required_torque",
+           "shortfall_motion"]
 
 #: Disturbance components up to this angular frequency (rad/s) are cancelled by the ideal
 #: controller of :func:`feasibility`: the design bandwidth of the baselines
@@ -251,7 +254,7 @@ def _shortfalls(scenario: Scenario, t: FloatArray,
                             nan=0.0, posinf=0.0, neginf=0.0)  # what a lock freezes
     unactuated = np.isnan(needed)
     short = unactuated | (np.abs(np.nan_to_num(needed)) > np.asarray(scenario.torque_limit))
-    arm = kernels.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
+    arm = batch.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
     arm.load(0, scenario)
     out = []
     for j in range(3):

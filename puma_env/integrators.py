@@ -12,6 +12,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from puma_env.typing import FloatArray
 
+__all__ = ["INTEGRATORS", "Derivative", "rk4_step", "solve_ivp_step"]
+
 Derivative = Callable[[float, FloatArray], FloatArray]
 
 

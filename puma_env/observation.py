@@ -19,6 +19,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from puma_env.typing import FloatArray
 
+__all__ = ["MAX_JOINT_ANGLE", "MAX_JOINT_RATE", "MAX_REFERENCE_ACCELERATION", "OBS_LAYOUT",
+           "OBS_SIZE", "ObservationParts", "build_observation", "split_observation"]
+
 OBS_SIZE = 15
 # Bounds of the observation (its entries are clipped to them); the first two are also the
 # divergence limits of the arm's state.

@@ -12,6 +12,8 @@ from numpy.typing import ArrayLike, NDArray
 from puma_env import validation
 from puma_env.validation import MAX_TIME
 
+__all__ = ["MAX_PAYLOAD_MASS", "PayloadSchedule"]
+
 #: Heaviest payload (kg): ten times the paper's 10 kg (docs/paper-scenario.md).
 MAX_PAYLOAD_MASS = 100.0
 

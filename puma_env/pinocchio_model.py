@@ -21,6 +21,9 @@ from numpy.typing import ArrayLike
 
 from puma_env.dynamics import STANDARD_GRAVITY, FloatArray, _as_joint_array
 
+__all__ = ["AKB_LINKS", "GEAR_RATIO", "MOTOR_INERTIA", "WRIST_FRAME", "PinocchioArmModel",
+           "build_pinocchio_model"]
+
 # Modified-DH link parameters (Corke's AKB set): d (m), a_(i-1) (m), alpha_(i-1) (rad),
 # mass (kg), centre of mass in the link frame (m), principal inertias about the COM (kg m^2).
 AKB_LINKS = (

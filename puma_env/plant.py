@@ -10,6 +10,8 @@ from puma_env.integrators import Derivative
 from puma_env.payload import PayloadSchedule
 from puma_env.typing import FloatArray
 
+__all__ = ["arm_derivative"]
+
 
 def arm_derivative(model: ArmModel, payload: PayloadSchedule, disturbance: Disturbance,
                    delivered_torque: FloatArray) -> Derivative:

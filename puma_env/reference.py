@@ -8,6 +8,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from puma_env.typing import FloatArray
 
+__all__ = ["CycloidalReference", "cycloid"]
+
 
 def cycloid(start, travel, t_final, t):
     """Eq. (48) for one joint: reference angle, rate and acceleration at time ``t``.

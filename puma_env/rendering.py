@@ -8,6 +8,8 @@ from numpy.typing import NDArray
 
 from puma_env.dynamics import ArmModel, arm_skeleton
 
+__all__ = ["ArmRenderer"]
+
 
 class ArmRenderer:
     """A 3-D stick figure of the arm (base, shoulder, elbow, wrist centre) and the wrist path."""

@@ -29,10 +29,14 @@ MAX_STEPS = 10_000_000
 #: Joint ranges of the PUMA560, joints 1-3 (deg), in the Unimation convention of the AKB model:
 #: joints 2 and 3 as in docs/paper-scenario.md, joint 1 the arm's +-160 deg.
 JOINT_RANGES_DEG = ((-160.0, 160.0), (-225.0, 45.0), (-45.0, 225.0))
+#: The actuators' saturation unless a scenario says otherwise (N m); our choice, the reasons in
+#: docs/paper-scenario.md.
+DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
 
-__all__ = ["DT_RANGE", "JOINT_RANGES_DEG", "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "Scenario"]
+__all__ = ["DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG", "MAX_ENCODER_RESOLUTION",
+           "MAX_STEPS", "Scenario"]
 
 
 def _joint_angles(path: str, value: Any) -> Vector3:
@@ -107,7 +111,7 @@ class Scenario:
     t_final: float = 5.0
     duration: float = 10.0
     dt: float = 1e-3
-    torque_limit: Vector3 = (400.0, 400.0, 400.0)
+    torque_limit: Vector3 = DEFAULT_TORQUE_LIMIT
     faults: tuple[ActuatorFault, ...] = ()
     payload: PayloadSchedule = field(default_factory=PayloadSchedule)
     disturbance: Disturbance = field(default_factory=Disturbance)

@@ -18,7 +18,7 @@ from puma_env.feasibility import feasibility
 from puma_env.faults import (ActuatorFault, BiasFault, IncipientBias, LockInPlace,
                              LossOfEffectiveness)
 from puma_env.payload import PayloadSchedule
-from puma_env.scenario import Scenario
+from puma_env.scenario import DEFAULT_TORQUE_LIMIT, Scenario
 from puma_env.sensors import (SENSOR_FAULT_KINDS, SensorBias, SensorDrift, SensorDropout,
                               SensorFault, StuckSensor)
 
@@ -33,7 +33,6 @@ PAPER_Q0_DEG = (-45.0, -130.0, 125.0)
 PAPER_Q_FINAL_DEG = (45.0, -85.0, 35.0)
 PAPER_T_FINAL = 5.0  # s, motion time t_f of eq. (48); our choice
 PAPER_DURATION = 10.0  # s, episode length; our choice (the motion, then 5 s of holding)
-DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)  # N m; our choice, see docs/paper-scenario.md
 #: Payload 10 kg -> 2 kg (paper, Fig. 3); the shape is ours: hold, ramp over 4-6 s, hold.
 PAPER_PAYLOAD = PayloadSchedule((0.0, 4.0, 6.0), (10.0, 10.0, 2.0))
 #: Most draws :func:`randomized` makes to find a feasible scenario (about 4 % of the default

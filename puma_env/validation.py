@@ -23,6 +23,9 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["MAX_TIME", "MAX_TORQUE", "FieldError", "arguments", "assign", "build", "integer",
+           "items", "join", "joint", "real", "show", "text", "vector3", "within"]
+
 
 class FieldError(ValueError):
     """A bad input value, with the path of its field.

@@ -13,13 +13,15 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from puma_env import kernels, scenarios, validation
+from puma_env import batch, kernels, scenarios, validation
 from puma_env.env import (RewardWeights, apply_overrides, observation_space, require_torque_limit,
                           reward_weights_from)
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
+
+__all__ = ["PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "PumaFaultyVectorEnv"]
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
 PARALLEL_MIN_ENVS = kernels.PARALLEL_MIN_ROWS
@@ -137,7 +139,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         #: Threads stepping the arms (the CPU's cores, for PARALLEL_MIN_ENVS arms and more).
         self.threads = (os.cpu_count() or 1) if n >= PARALLEL_MIN_ENVS else 1
-        self._arms = kernels.ArmBatch(n, self.single_observation_space.high,
+        self._arms = batch.ArmBatch(n, self.single_observation_space.high,
                                       astuple(self.reward_weights))
         self._rngs: list[np.random.Generator | None] = [None] * n
         #: The current scenario of each arm.
@@ -194,7 +196,7 @@ class PumaFaultyVectorEnv(VectorEnv):
                     require_torque_limit(scenario, self.single_action_space.high)
                 drawn.append(scenario)
             for i, rng, scenario in zip(indices, rngs, drawn):
-                arms.load(i, scenario, kernels.noise_key(scenario, rng))
+                arms.load(i, scenario, batch.noise_key(scenario, rng))
         except BaseException:  # put everything back, whatever stopped the reset, and re-raise
             for rng, state in zip(rngs, states):
                 rng.bit_generator.state = state

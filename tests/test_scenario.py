@@ -8,7 +8,7 @@ import pytest
 
 from puma_env import Scenario, scenarios
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
-from puma_env import kernels
+from puma_env import batch, kernels
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
                              fault_from_dict)
 from puma_env.sensors import SensorNoise
@@ -56,7 +56,7 @@ class Actuators:
     backend's step runs; called with (t, u), it returns the delivered torque."""
 
     def __init__(self, faults):
-        self.arms = kernels.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
+        self.arms = batch.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
         self.arms.load(0, Scenario(faults=tuple(faults), duration=10.0))
         self.count = len(faults)
         self.out = np.zeros((1, kernels.OUT_SIZE))
