@@ -39,8 +39,8 @@ from puma_env.validation import MAX_TIME, MAX_TORQUE
 
 __all__ = ["BIAS", "FAULT_KINDS", "INCIPIENT", "LOCK_IN_PLACE", "LOSS_OF_EFFECTIVENESS",
            "MIN_RAMP_TIME", "TIME_TOLERANCE", "ActuatorFault", "BiasFault", "IncipientBias",
-           "LockInPlace", "LossOfEffectiveness", "fault_from_dict", "fault_is_active",
-           "faulty_torque"]
+           "LockInPlace", "LossOfEffectiveness", "TimedFault", "build_fault", "fault_from_dict",
+           "fault_is_active", "faulty_torque"]
 
 #: Tolerance (s) on onset and end times, so an onset at 2 s is active at step 2000 of 1 ms
 #: despite floating-point rounding of the step time.
@@ -83,8 +83,9 @@ MIN_RAMP_TIME = 1e-6
 
 
 @dataclass(frozen=True)
-class ActuatorFault:
-    """Base of the actuator fault kinds: a joint (1-3), an onset and an optional end (s)."""
+class TimedFault:
+    """Base of every fault, actuator or sensor: a joint (1-3), an onset and an optional end
+    (s), and the kind and code of its law. The step runs a fault from :meth:`table_row`."""
 
     joint: int
     onset: float
@@ -100,17 +101,35 @@ class ActuatorFault:
 
     @property
     def parameters(self) -> tuple[float, float]:
-        """The (value, ramp_time) of :func:`faulty_torque` for this fault."""
-        return 0.0, 1.0
+        """The two numbers of the fault's law (kind-specific)."""
+        return 0.0, 0.0
+
+    @property
+    def target(self) -> int:
+        """The index of what the fault acts on in its table: the joint, 0-2."""
+        return self.joint - 1
 
     def table_row(self) -> tuple[float, ...]:
-        """The fault as numbers: (code, joint - 1, onset, end or inf, value, ramp_time)."""
+        """The fault as numbers: (code, target, onset, end or inf, *parameters)."""
         end = math.inf if self.end is None else self.end
-        return (self.code, self.joint - 1, self.onset, end, *self.parameters)
+        return (self.code, self.target, self.onset, end, *self.parameters)
 
     def is_active(self, t: float) -> bool:
         """Whether the fault acts at time ``t`` (s)."""
-        return fault_is_active(t, self.onset, math.inf if self.end is None else self.end)
+        return bool(fault_is_active(t, self.onset, math.inf if self.end is None else self.end))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, **asdict(self)}
+
+
+@dataclass(frozen=True)
+class ActuatorFault(TimedFault):
+    """Base of the actuator fault kinds (:func:`faulty_torque`)."""
+
+    @property
+    def parameters(self) -> tuple[float, float]:
+        """The (value, ramp_time) of :func:`faulty_torque` for this fault."""
+        return 0.0, 1.0
 
     def deliver(self, u: float, t: float, held: float) -> float:
         """Torque the faulty actuator delivers for a command ``u`` (N m) at time ``t``.
@@ -118,9 +137,6 @@ class ActuatorFault:
         ``held`` is the torque a lock-in-place fault froze at its onset (N m).
         """
         return faulty_torque(self.code, u, t, self.onset, *self.parameters, held)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, **asdict(self)}
 
 
 @dataclass(frozen=True)
@@ -202,12 +218,19 @@ def fault_from_dict(data: Mapping[str, Any]) -> ActuatorFault:
         A ValueError naming the bad field (``kind``, ``joint``, ...); an unknown key is named
         with the valid fields of the kind.
     """
-    kind = data.get("kind", "bias") if isinstance(data, Mapping) else "bias"
-    if not (isinstance(kind, str) and kind in FAULT_KINDS):
-        raise validation.FieldError("kind", f"must be one of {sorted(FAULT_KINDS)}, "
+    return build_fault(data, FAULT_KINDS, "fault", default_kind="bias")
+
+
+def build_fault(data: Mapping[str, Any], kinds: Mapping[str, type[TimedFault]], what: str,
+                default_kind: str | None = None) -> Any:
+    """The fault of the dict ``data``, of the class ``kinds[data["kind"]]`` (``default_kind``
+    when the key is missing, or required if None); ``what`` names the family in messages."""
+    kind = data.get("kind", default_kind) if isinstance(data, Mapping) else default_kind
+    if not (isinstance(kind, str) and kind in kinds):
+        raise validation.FieldError("kind", f"must be one of {sorted(kinds)}, "
                                             f"got {validation.show(kind)}")
-    cls = FAULT_KINDS[kind]
-    return cls(**validation.arguments(cls, data, f"a {kind} fault", reserved=("kind",)))
+    cls = kinds[kind]
+    return cls(**validation.arguments(cls, data, f"a {kind} {what}", reserved=("kind",)))
 
 
 def _bias(path: str, value: Any) -> float:

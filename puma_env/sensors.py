@@ -48,9 +48,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from puma_env import validation
-from puma_env.faults import fault_is_active
+from puma_env.faults import TimedFault, build_fault
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
-from puma_env.validation import MAX_TIME
 
 __all__ = ["DRIFT", "DROPOUT", "MAX_DELAY_STEPS", "MAX_SEED", "PUMA560_ENCODER_RESOLUTION", "SENSOR_BIAS",
            "SENSOR_FAULT_KINDS", "SIGNALS", "STUCK", "SensorBias", "SensorDrift", "SensorDropout",
@@ -139,24 +138,16 @@ def filtered_rate(q_now, q_before, rate_before, beta, dt):
 
 
 @dataclass(frozen=True)
-class SensorFault:
-    """Base of the sensor fault kinds: a joint (1-3), a signal, an onset and an optional end."""
+class SensorFault(TimedFault):
+    """Base of the sensor fault kinds: a joint's angle (``signal="q"``) or rate (``"qd"``)."""
 
-    joint: int
-    onset: float
-    end: float | None = None
     signal: str = "q"
-    kind: ClassVar[str] = ""
-    code: ClassVar[int] = 0
 
     def __post_init__(self) -> None:
-        onset = validation.real("onset", self.onset, 0.0, MAX_TIME, unit="s")
-        end = None if self.end is None else validation.real(
-            "end", self.end, onset, MAX_TIME, open_low=True, unit="s", reason="after the onset")
+        super().__post_init__()
         if not (isinstance(self.signal, str) and self.signal in SIGNALS):
             raise validation.FieldError("signal", f"must be one of {sorted(SIGNALS)}, got "
                                                   f"{validation.show(self.signal)}")
-        validation.assign(self, joint=validation.joint("joint", self.joint), onset=onset, end=end)
 
     @property
     def unit(self) -> str:
@@ -164,22 +155,9 @@ class SensorFault:
         return SIGNALS[self.signal]
 
     @property
-    def parameters(self) -> tuple[float, float]:
-        """The (value, seed) of :func:`sensor_reading` for this fault."""
-        return 0.0, 0.0
-
-    def table_row(self) -> tuple[float, ...]:
-        """The fault as numbers: (code, signal index 0-5, onset, end or inf, value, seed)."""
-        signal = (self.joint - 1) + (3 if self.signal == "qd" else 0)
-        end = math.inf if self.end is None else self.end
-        return (self.code, signal, self.onset, end, *self.parameters)
-
-    def is_active(self, t: float) -> bool:
-        """Whether the fault acts at time ``t`` (s)."""
-        return bool(fault_is_active(t, self.onset, math.inf if self.end is None else self.end))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, **asdict(self)}
+    def target(self) -> int:
+        """The signal's index in the measurement: 0-2 the angles, 3-5 the rates."""
+        return (self.joint - 1) + (3 if self.signal == "qd" else 0)
 
 
 def _bound(signal: str) -> float:
@@ -265,12 +243,7 @@ def sensor_fault_from_dict(data: Mapping[str, Any]) -> SensorFault:
     puma_env.validation.FieldError
         A ValueError naming the bad field; ``kind`` is required.
     """
-    kind = data.get("kind") if isinstance(data, Mapping) else None
-    if not (isinstance(kind, str) and kind in SENSOR_FAULT_KINDS):
-        raise validation.FieldError("kind", f"must be one of {sorted(SENSOR_FAULT_KINDS)}, "
-                                            f"got {validation.show(kind)}")
-    cls = SENSOR_FAULT_KINDS[kind]
-    return cls(**validation.arguments(cls, data, f"a {kind} sensor fault", reserved=("kind",)))
+    return build_fault(data, SENSOR_FAULT_KINDS, "sensor fault")
 
 
 @dataclass(frozen=True)
