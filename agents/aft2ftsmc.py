@@ -50,12 +50,16 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.base import (DEFAULT_DT, Controller, FloatArray, Gains, Tunable, per_joint,
-                         real_number, register, sig, threads_for)
+from agents.controller import Controller, sig, threads_for
 from agents.fuzzy import FuzzyBasis, FuzzyBasisConfig, TypeReduction
+from agents.gains import Gains, Tunable
+from agents.policies import DEFAULT_DT
+from agents.registry import register
+from agents.validation import per_joint, real_number
 from puma_env.dynamics import ArmModel
 from puma_env.kernels import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.observation import split_observation
+from puma_env.typing import FloatArray
 
 __all__ = ["AFT1FTSMC", "AFT1FTSMCGains", "AFT2FTSMC", "AFT2FTSMCGains", "aft2ftsmc_rows"]
 

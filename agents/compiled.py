@@ -1,6 +1,6 @@
 """The controllers' elementwise laws compiled with numba: one loop over arms and joints.
 
-:class:`agents.base.Controller` laws are plain functions of one joint's quantities, written
+:class:`agents.controller.Controller` laws are plain functions of one joint's quantities, written
 with arithmetic and numpy ufuncs only. :func:`law_kernel` compiles such a law, unchanged, into
 a kernel ``kernel(start, stop, obs, state, gains, dt, torque)`` that, for every arm ``i`` in
 ``[start, stop)`` and joint ``j``, calls the law on scalars with ``state[i, j]`` and

@@ -23,7 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from agents.base import Controller, PositiveJointGains, Tunable, register
+from agents.controller import Controller
+from agents.gains import PositiveJointGains, Tunable
+from agents.registry import register
 
 __all__ = ["CTC", "CTCGains", "ctc_law"]
 

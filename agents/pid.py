@@ -27,7 +27,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from agents.base import Controller, PositiveJointGains, Tunable, register
+from agents.controller import Controller
+from agents.gains import PositiveJointGains, Tunable
+from agents.registry import register
 from puma_env.scenario import DEFAULT_TORQUE_LIMIT
 
 __all__ = ["PID", "PIDGains", "pid_law"]

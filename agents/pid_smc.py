@@ -45,7 +45,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from agents.base import Controller, PositiveJointGains, Tunable, register
+from agents.controller import Controller
+from agents.gains import PositiveJointGains, Tunable
+from agents.registry import register
 
 __all__ = ["PIDSMC", "PIDSMCGains", "pid_smc_law"]
 

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from agents.base import gains_class_of
+from agents.registry import gains_class_of
 from evaluate import tuning
 
 

@@ -31,7 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from agents.base import presentation
+from agents.registry import presentation
 from evaluate.metrics import METRICS
 from evaluate.montecarlo import Cell, ControllerSummary
 from evaluate.tables import PAPER_METRICS, label
@@ -52,7 +52,7 @@ DPI = 150
 
 
 def colours(controllers: Sequence[str]) -> dict[str, str]:
-    """Colour per controller: its class's ``color`` (:func:`agents.base.presentation`), else
+    """Colour per controller: its class's ``color`` (:func:`agents.registry.presentation`), else
     the next of :data:`EXTRA_COLOURS`."""
     extra = iter(EXTRA_COLOURS * (1 + len(controllers) // len(EXTRA_COLOURS)))
     return {name: presentation(name).color or next(extra) for name in controllers}

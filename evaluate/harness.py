@@ -1,7 +1,7 @@
 """Run a policy on the env and record what happened: the trajectory record and its metrics.
 
 :func:`run_episode` steps any Gymnasium env with the PumaFaulty ``info`` keys (see
-:class:`puma_env.PumaFaultyEnv`) under any :class:`agents.base.Policy` and returns a
+:class:`puma_env.PumaFaultyEnv`) under any :class:`agents.policies.Policy` and returns a
 :class:`Trajectory`: the true state from ``info`` (the measured state from the observation
 beside it), the reference, the torques, the payload, the disturbance, the reward, and whether,
 when and why the run stopped early. :func:`episode_metrics` scores it with
@@ -98,7 +98,7 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
     ----------
     env : gymnasium.Env
         PumaFaulty-v0 or an env with the same ``info`` keys and observation layout.
-    policy : agents.base.Policy
+    policy : agents.policies.Policy
         Anything with ``reset()`` and ``act(obs) -> torque``.
     seed : int, optional
         Passed to ``env.reset``.
@@ -197,7 +197,7 @@ class EpisodeTask:
         the metrics (lighter to send back from a worker process).
     imports : tuple of str
         Modules or ``.py`` files to import before building the policy, where the task runs
-        (they register user controllers; see :func:`agents.base.import_plugins`).
+        (they register user controllers; see :func:`agents.registry.import_plugins`).
     """
 
     controller: str

@@ -3,7 +3,7 @@
 :func:`run_batch` is the judge's engine. Each episode of the batch has its own
 :class:`~puma_env.Scenario`, env seed and length; every arm of one
 :class:`~puma_env.vector_env.PumaFaultyVectorEnv` runs one of them, and each controller of the
-batch, one policy serving all its arms at once (:class:`agents.base.BatchPolicy`), acts on its
+batch, one policy serving all its arms at once (:class:`agents.policies.BatchPolicy`), acts on its
 arms each step. The
 metrics are accumulated online (:class:`evaluate.online.RunningMetrics`), so memory is O(N),
 not O(N x steps); a trajectory is recorded only for the episodes asked for. An arm whose
@@ -30,7 +30,7 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 import agents
-from agents.base import is_batched
+from agents.policies import is_batched
 from evaluate.harness import EpisodeResult, EpisodeTask, TrajectoryRecorder, _policy_identity
 from evaluate.online import FloatArray, RunningMetrics
 from puma_env.vector_env import PumaFaultyVectorEnv

@@ -41,7 +41,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from agents.base import import_plugins
+from agents.registry import import_plugins
 from evaluate.harness import EpisodeResult, EpisodeTask, run_task
 from evaluate.rollout import DEFAULT_BATCH_SIZE, batches, run_batch
 from puma_env.kernels import NUMBA_AVAILABLE

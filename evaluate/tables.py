@@ -33,7 +33,7 @@ import re
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
-from agents.base import presentation
+from agents.registry import presentation
 from evaluate import paper
 from evaluate.metrics import METRICS
 from evaluate.montecarlo import Cell, ControllerSummary
@@ -51,7 +51,7 @@ FORMATS = ("markdown", "csv", "json", "latex")
 METRICS_PER_BLOCK = 2  # the paper prints IAE/ISE, then IATE/ISV
 
 def label(controller: str) -> str:
-    """Display name of a controller: its class's ``label`` (:func:`agents.base.presentation`),
+    """Display name of a controller: its class's ``label`` (:func:`agents.registry.presentation`),
     or its registry name."""
     return presentation(controller).label
 

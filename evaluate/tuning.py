@@ -3,7 +3,7 @@
 Every controller is tuned the same way: Optuna's TPE sampler, seeded, the same number of
 trials, the same training scenarios; trial 0 is the default gains, so the tuned gains are never
 worse than the defaults on the training objective. What a controller may tune is declared
-beside its gains (:attr:`agents.base.Gains.search_space`: a multiplier range per gain, log or
+beside its gains (:attr:`agents.gains.Gains.search_space`: a multiplier range per gain, log or
 linear, joint ratios kept or freed), so a user's registered controller with such a declaration
 is tuned the same way. The objective, the penalties, the constraint and the scenario sets are
 described in ``docs/tuning.md``; in short:
@@ -56,7 +56,8 @@ from typing import Any
 import numpy as np
 
 import agents
-from agents.base import Tunable, gains_class_of
+from agents.gains import Tunable
+from agents.registry import gains_class_of
 from agents.gain_sets import GainSet
 from evaluate import montecarlo, stats
 from evaluate.harness import EpisodeResult, EpisodeTask

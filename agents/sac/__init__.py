@@ -1,4 +1,4 @@
-"""Soft actor-critic (SAC) baseline: a trained model as a policy of :mod:`agents.base`, and its
+"""Soft actor-critic (SAC) baseline: a trained model as a policy of :mod:`agents.policies`, and its
 training with stable-baselines3.
 
 ==========  =====================================================================================

@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.base import FloatArray, threads_for
+from agents.controller import threads_for
 from puma_env.kernels import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
+from puma_env.typing import FloatArray
 
 if TYPE_CHECKING:
     from stable_baselines3 import SAC

@@ -41,7 +41,7 @@ from gymnasium import spaces
 from gymnasium.wrappers.utils import rescale_box
 from numpy.typing import ArrayLike, NDArray
 
-from agents.base import Policy
+from agents.policies import Policy
 from puma_env.dynamics import ArmModel
 from puma_env.observation import split_observation
 

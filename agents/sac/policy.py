@@ -1,4 +1,4 @@
-"""A trained SAC model as a policy of :mod:`agents.base`: ``agents.make("sac")``.
+"""A trained SAC model as a policy of :mod:`agents.policies`: ``agents.make("sac")``.
 
 :class:`SACPolicy` replays on raw env observations what the agent saw in training (see
 :mod:`agents.sac`): the same features, the same action rescaling, the same base controller and
@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.base import DEFAULT_DT, BatchedPolicy, FloatArray, Policy, register
+from agents.policies import DEFAULT_DT, BatchedPolicy, Policy
+from agents.registry import register
 from agents.sac.actor import actor_path, load_actor
 from agents.sac.config import AgentSpec, Features
 from puma_env.dynamics import ArmModel
+from puma_env.typing import FloatArray
 
 __all__ = ["DEFAULT_MODEL_PATH", "SACPolicy", "read_metadata", "total_torque"]
 

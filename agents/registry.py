@@ -1,0 +1,175 @@
+"""The registry of policies: :func:`register` a controller under a name, :func:`make` it by name.
+
+A user's controllers join it from a plugin module (:func:`import_plugins`); the registry's
+order is the order of ``puma-eval``'s rows, and each registered class says how it is shown
+(:func:`presentation`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Callable, NamedTuple, TypeVar
+
+from agents.controller import Controller
+from agents.gains import Gains
+from agents.policies import DEFAULT_DT, BatchedPolicy, is_batched
+from puma_env.dynamics import ArmModel
+
+__all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "make",
+           "presentation", "register"]
+
+_REGISTRY: dict[str, Callable[..., Any]] = {}
+
+C = TypeVar("C", bound=Callable[..., Any])
+
+
+def register(name: str) -> Callable[[C], C]:
+    """Class decorator (or factory decorator) adding a policy to :func:`make` under ``name``."""
+    def decorator(factory: C) -> C:
+        if name in _REGISTRY:
+            raise ValueError(f"policy {name!r} registered twice")
+        _REGISTRY[name] = factory
+        return factory
+    return decorator
+
+
+_PLUGINS: set[str] = set()
+
+
+def import_plugins(specs: Sequence[str]) -> None:
+    """Import each module name or ``.py`` file of ``specs`` once per process.
+
+    Such a module registers its controllers with :func:`register` when imported; a study's
+    tasks carry their plugins, so a worker process (fork, spawn or forkserver, or a cluster's
+    worker) imports them before building a policy. A file is imported under its stem as the
+    module name, so the objects it defines can be pickled to and from worker processes.
+    """
+    for spec in specs:
+        if spec in _PLUGINS:
+            continue
+        if spec.endswith(".py"):
+            path = Path(spec).resolve()
+            module_spec = importlib.util.spec_from_file_location(path.stem, path)
+            if module_spec is None or module_spec.loader is None:
+                raise ImportError(f"cannot load {path}")
+            module = importlib.util.module_from_spec(module_spec)
+            sys.modules[path.stem] = module
+            module_spec.loader.exec_module(module)
+        else:
+            importlib.import_module(spec)
+        _PLUGINS.add(spec)
+
+
+def available() -> list[str]:
+    """Names :func:`make` accepts."""
+    return sorted(_REGISTRY)
+
+
+def in_group(group: str) -> list[str]:
+    """The registered names of a group (:attr:`BatchedPolicy.group`), in registration order:
+    the order of the rows of ``puma-eval``'s tables (``agents/__init__.py`` registers the
+    shipped controllers in the paper's order, a user's come after)."""
+    return [name for name in _REGISTRY if presentation(name).group == group]
+
+
+class Presentation(NamedTuple):
+    """How a controller is shown: its display name, its colour in figures (None: a spare one)
+    and its group."""
+
+    label: str
+    color: str | None
+    group: str
+
+
+def presentation(name: str) -> Presentation:
+    """The :attr:`~BatchedPolicy.label`, :attr:`~BatchedPolicy.color` and
+    :attr:`~BatchedPolicy.group` of the controller registered as ``name``; for a factory
+    without them, or a name not registered, the defaults of :class:`BatchedPolicy` (the label
+    is then the name).
+
+    Examples
+    --------
+    >>> import agents
+    >>> presentation("pid_smc")
+    Presentation(label='PID-SMC', color='tab:orange', group='classical')
+    >>> presentation("not-registered")
+    Presentation(label='not-registered', color=None, group='classical')
+    """
+    factory = _REGISTRY.get(name)
+    return Presentation(label=getattr(factory, "label", None) or name,
+                        color=getattr(factory, "color", None),
+                        group=getattr(factory, "group", BatchedPolicy.group))
+
+
+def gains_class_of(name: str) -> type[Gains]:
+    """The gains dataclass of the registered controller ``name``.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not registered or is not a :class:`Controller` (SAC has no gains).
+    """
+    factory = _REGISTRY.get(name)
+    if not (isinstance(factory, type) and issubclass(factory, Controller)):
+        raise ValueError(f"{name!r} is not a registered controller with gains; controllers: "
+                         f"{[n for n in available() if _is_controller(n)]}")
+    return factory.gains_class
+
+
+def _is_controller(name: str) -> bool:
+    factory = _REGISTRY[name]
+    return isinstance(factory, type) and issubclass(factory, Controller)
+
+
+def make(name: str, *, dt: float = DEFAULT_DT, model: ArmModel | None = None,
+         num_arms: int = 1, gains: str | Path | None = None, **kwargs: Any) -> Any:
+    """Build a policy by name, with gains given as keyword arguments.
+
+    Parameters
+    ----------
+    name : str
+        A registered name (:func:`available`).
+    dt : float
+        Control period (s).
+    model : ArmModel or None
+        Nominal model of model-based laws.
+    num_arms : int
+        Arms served at once; a policy without a batched form accepts only 1.
+    gains : str or Path, optional
+        A gain set (:mod:`agents.gain_sets`): the name of a shipped one (``"tuned"``) or a
+        JSON file; its gains for ``name`` replace the defaults, and ``**kwargs`` override them.
+    **kwargs
+        The gains (for a :class:`Controller`) or the factory's keyword arguments.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import agents
+    >>> ctc = agents.make("ctc", kp=(400.0, 400.0, 400.0))
+    >>> agents.make("pid", num_arms=8).act(np.zeros((8, 15))).shape
+    (8, 3)
+    >>> agents.make("pid", gains="tuned").gains.kp != agents.make("pid").gains.kp
+    True
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; available: {available()}")
+    if gains is not None:
+        from agents.gain_sets import load_gain_set
+
+        kwargs = {**load_gain_set(gains).gains_for(name), **kwargs}
+    factory = _REGISTRY[name]
+    if isinstance(factory, type) and issubclass(factory, Controller):
+        backend = kwargs.pop("backend", "auto")
+        policy = factory(factory.gains_class.from_dict(kwargs), dt=dt, model=model,
+                         backend=backend)
+    else:
+        policy = factory(dt=dt, model=model, **kwargs)
+    if num_arms != 1:
+        if not is_batched(policy):
+            raise ValueError(f"{name!r} has no batched form; it serves one arm")
+        policy.reset(num_arms=num_arms)
+    return policy
