@@ -48,7 +48,6 @@ from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from agents.controller import Controller, sig, threads_for
 from agents.fuzzy import FuzzyBasis, FuzzyBasisConfig, TypeReduction
@@ -59,11 +58,10 @@ from agents.validation import per_joint, real_number
 from puma_env.dynamics import ArmModel
 from puma_env.kernels import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.observation import split_observation
-from puma_env.typing import FloatArray
+from puma_env.typing import FloatArray, Vector3
 
 __all__ = ["AFT1FTSMC", "AFT1FTSMCGains", "AFT2FTSMC", "AFT2FTSMCGains", "aft2ftsmc_rows"]
 
-PerJoint = tuple[float, float, float]
 _PER_JOINT_GAINS = ("lambda_", "beta", "gamma", "sigma1", "eta", "sigma2", "chi", "alpha")
 _NONNEGATIVE_GAINS = ("sigma1", "sigma2")  # leakages may be switched off; the rest must be > 0
 
@@ -112,16 +110,16 @@ fuzzy_type_reduction
     three joints. The reasoning for every gain is in ``docs/aft2ftsmc.md``.
     """
 
-    lambda_: PerJoint = (10.0, 10.0, 10.0)
-    beta: PerJoint = (2.0, 2.0, 2.0)
+    lambda_: Vector3 = (10.0, 10.0, 10.0)
+    beta: Vector3 = (2.0, 2.0, 2.0)
     m1: int = 3
     n1: int = 5
-    gamma: PerJoint = (1200.0, 3000.0, 480.0)
-    sigma1: PerJoint = (0.01, 0.01, 0.01)
-    eta: PerJoint = (10.0, 10.0, 10.0)
-    sigma2: PerJoint = (0.1, 0.1, 0.1)
-    chi: PerJoint = (0.2, 0.2, 0.2)
-    alpha: PerJoint = (120.0, 300.0, 50.0)
+    gamma: Vector3 = (1200.0, 3000.0, 480.0)
+    sigma1: Vector3 = (0.01, 0.01, 0.01)
+    eta: Vector3 = (10.0, 10.0, 10.0)
+    sigma2: Vector3 = (0.1, 0.1, 0.1)
+    chi: Vector3 = (0.2, 0.2, 0.2)
+    alpha: Vector3 = (120.0, 300.0, 50.0)
     fuzzy_n_sets: int = FuzzyBasisConfig.n_sets
     fuzzy_sigma_lower: float = FuzzyBasisConfig.sigma_lower
     fuzzy_sigma_upper: float = FuzzyBasisConfig.sigma_upper

@@ -23,7 +23,6 @@ import types
 from typing import Callable
 
 import numba
-import numpy as np
 
 from puma_env import dynamics
 from puma_env.kernels import akb_inverse_dynamics

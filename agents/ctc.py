@@ -26,10 +26,9 @@ from typing import ClassVar
 from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
+from puma_env.typing import Vector3
 
 __all__ = ["CTC", "CTCGains", "ctc_law"]
-
-Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -43,8 +42,8 @@ class CTCGains(PositiveJointGains):
     sampling limit; textbook CTC examples use omega_n of 10-30 rad/s.
     """
 
-    kp: Triple = (400.0, 400.0, 400.0)  # 1/s^2, omega_n^2
-    kd: Triple = (40.0, 40.0, 40.0)  # 1/s, 2 zeta omega_n with zeta = 1
+    kp: Vector3 = (400.0, 400.0, 400.0)  # 1/s^2, omega_n^2
+    kd: Vector3 = (40.0, 40.0, 40.0)  # 1/s, 2 zeta omega_n with zeta = 1
 
     #: Joint by joint: the defaults are equal on every joint by choice, not by physics (the
     #: residual M^-1 d of a fault is largest on joint 3). K_p from omega_n = 2 to 630 rad/s,

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from puma_env.typing import FloatArray
 
 TypeReduction = Literal["bmm", "nie-tan", "karnik-mendel", "type1"]

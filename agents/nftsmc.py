@@ -48,10 +48,9 @@ import numpy as np
 from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
+from puma_env.typing import Vector3
 
 __all__ = ["NFTSMC", "NFTSMCGains", "nftsmc_law"]
-
-Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -73,13 +72,13 @@ class NFTSMCGains(PositiveJointGains):
       a stiffness k_sw / phi = 200 1/s^2.
     """
 
-    k1: Triple = (10.0, 10.0, 10.0)  # 1/rad^(l1-1)
-    k2: Triple = (0.1, 0.1, 0.1)  # s^l2 / rad^(l2-1)
-    l1: Triple = (2.0, 2.0, 2.0)  # exponent of the fast term, > l2
-    l2: Triple = (1.5, 1.5, 1.5)  # exponent of the terminal term, in (1, 2)
-    k_lin: Triple = (400.0, 400.0, 400.0)  # 1/s^2, linear reaching gain
-    k_sw: Triple = (10.0, 10.0, 10.0)  # rad/s^2, switching gain
-    phi: Triple = (0.05, 0.05, 0.05)  # rad, boundary-layer width of tanh(s / phi)
+    k1: Vector3 = (10.0, 10.0, 10.0)  # 1/rad^(l1-1)
+    k2: Vector3 = (0.1, 0.1, 0.1)  # s^l2 / rad^(l2-1)
+    l1: Vector3 = (2.0, 2.0, 2.0)  # exponent of the fast term, > l2
+    l2: Vector3 = (1.5, 1.5, 1.5)  # exponent of the terminal term, in (1, 2)
+    k_lin: Vector3 = (400.0, 400.0, 400.0)  # 1/s^2, linear reaching gain
+    k_sw: Vector3 = (10.0, 10.0, 10.0)  # rad/s^2, switching gain
+    phi: Vector3 = (0.05, 0.05, 0.05)  # rad, boundary-layer width of tanh(s / phi)
 
     #: l2 linearly in [1.05, 1.95] (inside (1, 2) and below l1 = 2, which stays fixed, so
     #: every point is valid); the gains log-uniformly over four or five decades.

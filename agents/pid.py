@@ -31,10 +31,9 @@ from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
 from puma_env.scenario import DEFAULT_TORQUE_LIMIT
+from puma_env.typing import Vector3
 
 __all__ = ["PID", "PIDGains", "pid_law"]
-
-Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -55,10 +54,10 @@ class PIDGains(PositiveJointGains):
     ~20 N m/s during the motion leaves an error of about (dG/dt) / K_i = 0.3 mrad.
     """
 
-    kp: Triple = (3840.0, 8880.0, 1440.0)  # N m/rad, 3 m omega^2
-    ki: Triple = (25600.0, 59200.0, 9600.0)  # N m/(rad s), m omega^3
-    kd: Triple = (192.0, 444.0, 72.0)  # N m s/rad, 3 m omega
-    torque_limit: Triple = DEFAULT_TORQUE_LIMIT  # N m, the saturation the anti-windup assumes
+    kp: Vector3 = (3840.0, 8880.0, 1440.0)  # N m/rad, 3 m omega^2
+    ki: Vector3 = (25600.0, 59200.0, 9600.0)  # N m/(rad s), m omega^3
+    kd: Vector3 = (192.0, 444.0, 72.0)  # N m s/rad, 3 m omega
+    torque_limit: Vector3 = DEFAULT_TORQUE_LIMIT  # N m, the saturation the anti-windup assumes
 
     #: The joint ratios are the inertias m_j of the pole placement: kept. Four decades each
     #: way (K_i: six, since it scales as omega^3); the torque limit is the plant's, not tuned.

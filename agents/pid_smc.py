@@ -48,10 +48,9 @@ import numpy as np
 from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
+from puma_env.typing import Vector3
 
 __all__ = ["PIDSMC", "PIDSMCGains", "pid_smc_law"]
-
-Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -73,12 +72,12 @@ class PIDSMCGains(PositiveJointGains):
       anti-windup freezes z beyond it (module docstring).
     """
 
-    kp: Triple = (40.0, 40.0, 40.0)  # 1/s, 2 omega
-    ki: Triple = (400.0, 400.0, 400.0)  # 1/s^2, omega^2
-    k_lin: Triple = (20.0, 20.0, 20.0)  # 1/s, exponential reaching rate
-    k_sw: Triple = (10.0, 10.0, 10.0)  # rad/s^2, switching gain
-    phi: Triple = (0.1, 0.1, 0.1)  # rad/s, boundary-layer width of tanh(s / phi)
-    accel_limit: Triple = (125.0, 54.0, 333.0)  # rad/s^2, 400 N m / (3.2, 7.4, 1.2) kg m^2
+    kp: Vector3 = (40.0, 40.0, 40.0)  # 1/s, 2 omega
+    ki: Vector3 = (400.0, 400.0, 400.0)  # 1/s^2, omega^2
+    k_lin: Vector3 = (20.0, 20.0, 20.0)  # 1/s, exponential reaching rate
+    k_sw: Vector3 = (10.0, 10.0, 10.0)  # rad/s^2, switching gain
+    phi: Vector3 = (0.1, 0.1, 0.1)  # rad/s, boundary-layer width of tanh(s / phi)
+    accel_limit: Vector3 = (125.0, 54.0, 333.0)  # rad/s^2, 400 N m / (3.2, 7.4, 1.2) kg m^2
 
     #: One multiplier per gain (acceleration units through M^, equal on every joint). K_sw
     #: up to 1e4 rad/s^2 covers the largest randomized bias (250 N m) on joint 3.

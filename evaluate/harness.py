@@ -25,10 +25,10 @@ import numpy as np
 import agents
 from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, compute_metrics
 from evaluate.trajectory import SCALAR_SERIES, STATE_SERIES, STEP_SERIES, Trajectory
-from puma_env.dynamics import FloatArray
 from puma_env.env import PumaFaultyEnv
 from puma_env.observation import split_observation
 from puma_env.scenario import Scenario
+from puma_env.typing import FloatArray
 
 __all__ = ["EpisodeResult", "EpisodeTask", "TrajectoryRecorder", "episode_metrics",
            "run_episode", "run_task"]

@@ -24,11 +24,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
 from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, FaultMetrics
 from puma_env.kernels import jit_kernel
-from puma_env.typing import FloatArray
+from puma_env.typing import BoolArray, FloatArray
 
 # Columns of the per-joint sums, shape (N, 3, SUM_SIZE).
 IAE, ISE, IATE, ISV, TOTAL_VARIATION, PEAK, ABS_ERROR, TORQUE = range(8)
@@ -108,7 +107,7 @@ class RunningMetrics:
         self.fault_peak = np.where(at_start, a[:, None, :], 0.0)
         self.last_above = np.where(at_start & (a[:, None, :] >= self.settle_threshold), 0, -1)
 
-    def update(self, accepted: NDArray[np.bool_], time: FloatArray, error: FloatArray,
+    def update(self, accepted: BoolArray, time: FloatArray, error: FloatArray,
                torque: FloatArray) -> None:
         """Add one step of the ``accepted`` arms: its end ``time`` (N,), the true tracking
         ``error`` at that time (N, 3) and the applied ``torque`` of the step (N, 3)."""

@@ -14,15 +14,16 @@ import numpy as np
 
 from evaluate.metrics import isv
 from puma_env import scenarios
-from puma_env.dynamics import FloatArray, make_model
+from puma_env.dynamics import make_model
 from puma_env.faults import BiasFault
 from puma_env.scenario import Scenario
+from puma_env.typing import FloatArray, Vector3
 
 __all__ = ["DIFFERENCES", "TABLE1", "ideal_isv", "implications"]
 
 #: The paper's Table 1 (section 5): row -> metric -> joints 1-3, in the units of
 #: :data:`evaluate.metrics.METRICS`.
-TABLE1: dict[str, dict[str, tuple[float, float, float]]] = {
+TABLE1: dict[str, dict[str, Vector3]] = {
     "Ref. [38]": {"iae": (8.16, 2.45, 8.15), "ise": (23.14, 2.27, 30.95),
                   "iate": (19.53, 5.61, 16.61), "isv": (277.0, 1447.5, 5067.1)},
     "Ref. [51]": {"iae": (12.61, 3.14, 19.55), "ise": (65.93, 3.83, 318.87),

@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
-from numpy.typing import NDArray
 
 import agents
 from agents.policies import is_batched
 from evaluate.harness import EpisodeResult, EpisodeTask, TrajectoryRecorder, _policy_identity
-from evaluate.online import FloatArray, RunningMetrics
+from evaluate.online import RunningMetrics
+from puma_env.typing import BoolArray, FloatArray, IntArray
 from puma_env.vector_env import PumaFaultyVectorEnv
 
 #: Largest number of arms in one batch by default: the vector env's throughput has levelled
@@ -66,7 +66,7 @@ class _Controller:
     """One controller of a batch: its arms (``rows``) and its policy, or one policy per arm
     when it has no batched form."""
 
-    def __init__(self, task: EpisodeTask, rows: NDArray[np.intp]) -> None:
+    def __init__(self, task: EpisodeTask, rows: IntArray) -> None:
         self.rows = rows
         policy = agents.make(task.controller, dt=task.scenario.dt, **task.policy_kwargs)
         self.label, self.config = _policy_identity(policy, task.controller)
@@ -81,7 +81,7 @@ class _Controller:
             for each in self.policies:
                 each.reset()
 
-    def act(self, obs: FloatArray, running: NDArray[np.bool_], torque: FloatArray,
+    def act(self, obs: FloatArray, running: BoolArray, torque: FloatArray,
             errors: dict[int, str]) -> None:
         """Write the torques of this controller's arms into ``torque``; an exception fails the
         running arms it concerns (into ``errors``), whose torques stay zero."""
@@ -215,7 +215,7 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     return results  # type: ignore[return-value]
 
 
-def _controller_rows(tasks: Sequence[EpisodeTask]) -> list[NDArray[np.intp]]:
+def _controller_rows(tasks: Sequence[EpisodeTask]) -> list[IntArray]:
     """The arms of each (controller, policy arguments) of a batch, in task order."""
     groups: dict[tuple[str, str], list[int]] = {}
     for i, task in enumerate(tasks):

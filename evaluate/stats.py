@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
-from puma_env.typing import FloatArray
+from puma_env.typing import BoolArray, FloatArray
 
 BOOTSTRAP_BATCH_ELEMENTS = 2**20
 """Resamples are drawn in batches of about this many episode indices (8 MB of counts)."""
@@ -173,7 +173,7 @@ def bootstrap_ci(values: ArrayLike, *, confidence: float = 0.95, n_resamples: in
     return [intervals[s] for s in range(n_series)]
 
 
-def _bootstrap_means(x: FloatArray, present: NDArray[np.bool_], confidence: float,
+def _bootstrap_means(x: FloatArray, present: BoolArray, confidence: float,
                      n_resamples: int, seed: int, method: str) -> list[Interval]:
     """:func:`bootstrap_ci` of series with at least two distinct values."""
     n = x.shape[0]

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from puma_env.dynamics import FloatArray
+from puma_env.typing import FloatArray
 
 __all__ = ["SCALAR_SERIES", "STATE_SERIES", "STEP_SERIES", "Trajectory"]
 

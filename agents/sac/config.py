@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.policies import Policy
 from puma_env.dynamics import ArmModel
 from puma_env.observation import split_observation
+from puma_env.typing import BoolArray, IntArray, Vector3
 
 __all__ = ["FEATURE_CLIP", "FEATURE_SCALES", "FEATURE_SIZE", "HYPERPARAMS", "INTEGRAL_LIMIT",
            "NO_LOCK", "AgentSpec", "Features", "get_config", "resolve_spec", "unit_bounds"]
@@ -87,7 +88,7 @@ class AgentSpec:
 
     control_dt: float
     base: str | None
-    action_limit: tuple[float, float, float]
+    action_limit: Vector3
     feature_scales: dict[str, float]
     feature_clip: float = FEATURE_CLIP
     integral_limit: float = INTEGRAL_LIMIT
@@ -170,11 +171,11 @@ class Features:
         """Clear the error integral: of one env, or of ``num_arms`` arms."""
         self._integral = np.zeros(3 if num_arms is None else (num_arms, 3))
 
-    def restart(self, mask: NDArray[np.bool_]) -> None:
+    def restart(self, mask: BoolArray) -> None:
         """Clear the error integral of the masked arms."""
         self._integral[mask] = 0.0
 
-    def __call__(self, obs: ArrayLike, rows: NDArray[np.intp] | None = None
+    def __call__(self, obs: ArrayLike, rows: IntArray | None = None
                  ) -> NDArray[np.float32]:
         """Features of ``obs``, advancing the integral; of ``obs[rows]`` only when ``rows``
         (arm indices of a batch) is given."""

@@ -14,14 +14,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from agents.policies import DEFAULT_DT, BatchedPolicy, Policy
 from agents.registry import register
 from agents.sac.actor import actor_path, load_actor
 from agents.sac.config import AgentSpec, Features
 from puma_env.dynamics import ArmModel
-from puma_env.typing import FloatArray
+from puma_env.typing import BoolArray, FloatArray
 
 __all__ = ["DEFAULT_MODEL_PATH", "SACPolicy", "read_metadata", "total_torque"]
 
@@ -108,7 +108,7 @@ class SACPolicy(BatchedPolicy):
         if self.base is not None:
             self.base.reset(num_arms=num_arms)
 
-    def _restart(self, mask: NDArray[np.bool_]) -> None:
+    def _restart(self, mask: BoolArray) -> None:
         self._count[mask] = 0
         self._correction[mask] = 0.0
         self.features.restart(mask)
