@@ -27,6 +27,8 @@ import numba
 from puma_env import dynamics
 from puma_env.kernels import akb_inverse_dynamics
 
+__all__ = ["law_kernel"]
+
 _KERNELS: dict[tuple[Callable, bool], Callable] = {}
 
 

@@ -48,7 +48,10 @@ from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from puma_env.typing import FloatArray
+
+__all__ = ["FuzzyBasis", "FuzzyBasisConfig", "TypeReduction", "karnik_mendel_bases"]
 
 TypeReduction = Literal["bmm", "nie-tan", "karnik-mendel", "type1"]
 

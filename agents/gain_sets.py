@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+__all__ = ["GAINS_DIR", "GainSet", "available_gain_sets", "load_gain_set"]
+
 #: Where the shipped gain sets live (package data).
 GAINS_DIR = Path(__file__).resolve().parent / "gains"
 

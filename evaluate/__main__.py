@@ -2,4 +2,6 @@
 
 from evaluate.cli import main
 
+__all__: list[str] = []  # run as a script only
+
 raise SystemExit(main())

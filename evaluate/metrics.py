@@ -35,6 +35,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from puma_env.typing import FloatArray
 
 try:

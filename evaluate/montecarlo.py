@@ -54,6 +54,9 @@ from evaluate.stats import bootstrap_ci, compare_to_best, interquartile_mean
 from puma_env import scenarios
 from puma_env.scenario import Scenario
 
+__all__ = ["Cell", "ControllerSummary", "competition_rank", "sample_scenarios", "summarize",
+           "tasks"]
+
 
 def sample_scenarios(seed: int, n: int,
                      sampler: Callable[[np.random.Generator], Scenario] = scenarios.randomized,

@@ -29,6 +29,9 @@ from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, FaultMetr
 from puma_env.kernels import jit_kernel
 from puma_env.typing import BoolArray, FloatArray
 
+__all__ = ["ABS_ERROR", "IAE", "IATE", "ISE", "ISV", "PEAK", "SUM_SIZE", "TORQUE",
+           "TOTAL_VARIATION", "RunningMetrics", "accumulate_rows"]
+
 # Columns of the per-joint sums, shape (N, 3, SUM_SIZE).
 IAE, ISE, IATE, ISV, TOTAL_VARIATION, PEAK, ABS_ERROR, TORQUE = range(8)
 SUM_SIZE = 8

@@ -31,6 +31,9 @@ from tqdm import tqdm
 from evaluate.harness import EpisodeTask
 from evaluate.runner import task_key
 
+__all__ = ["JOURNAL", "RUN_FILE", "RUN_OUTPUTS", "VERSIONED_PACKAGES", "OutputError", "claim",
+           "git_commit", "identity", "record", "versions", "write_atomically", "write_files"]
+
 #: The claim of a run on its directory: the command and the identity of its tasks.
 RUN_FILE = "run.json"
 #: The journal of finished episodes.

@@ -35,6 +35,8 @@ from evaluate.online import RunningMetrics
 from puma_env.typing import BoolArray, FloatArray, IntArray
 from puma_env.vector_env import PumaFaultyVectorEnv
 
+__all__ = ["DEFAULT_BATCH_SIZE", "batches", "run_batch"]
+
 #: Largest number of arms in one batch by default: the vector env's throughput has levelled
 #: off there (docs/performance.md), and the batch's memory is a few MB.
 DEFAULT_BATCH_SIZE = 8192

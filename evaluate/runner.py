@@ -46,6 +46,9 @@ from evaluate.harness import EpisodeResult, EpisodeTask, run_task
 from evaluate.rollout import DEFAULT_BATCH_SIZE, batches, run_batch
 from puma_env.kernels import NUMBA_AVAILABLE
 
+__all__ = ["RETRIES", "UNITS_PER_WORKER", "StudyInterrupted", "journal_path", "read_journal",
+           "run_tasks", "task_key"]
+
 #: Times a batch is submitted again after its worker died, before its episodes fail.
 RETRIES = 1
 #: Batches per worker when a study runs in parallel.
