@@ -24,7 +24,7 @@ import numpy as np
 
 from evaluate import montecarlo
 from evaluate.harness import EpisodeResult
-from evaluate.metrics import EpisodeMetrics
+from evaluate.metric_types import EpisodeMetrics
 from evaluate.stats import bootstrap_ci
 from evaluate.tables import PAPER_METRICS
 

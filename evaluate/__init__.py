@@ -12,7 +12,8 @@ holds the paper's Table 1 and what differs from it, and
 """
 
 from evaluate.harness import EpisodeResult, EpisodeTask, episode_metrics, run_episode, run_task
-from evaluate.metrics import METRICS, EpisodeMetrics, compute_metrics
+from evaluate.metric_types import METRICS, EpisodeMetrics
+from evaluate.metrics import compute_metrics
 from evaluate.montecarlo import ControllerSummary, sample_scenarios, summarize
 from evaluate.rollout import run_batch
 from evaluate.runner import run_tasks

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import scipy.io
 
-from evaluate.metrics import METRICS
+from evaluate.metric_types import METRICS
 from evaluate.montecarlo import ControllerSummary
 from evaluate.tables import PAPER_METRICS, label
 from evaluate.trajectory import STATE_SERIES, STEP_SERIES, Trajectory

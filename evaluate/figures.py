@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from agents.registry import presentation
-from evaluate.metrics import METRICS
+from evaluate.metric_types import METRICS
 from evaluate.montecarlo import Cell, ControllerSummary
 from evaluate.tables import PAPER_METRICS, label
 from evaluate.trajectory import Trajectory
@@ -89,7 +89,7 @@ def _figure_legend(fig: Figure, handles: Sequence, labels: Sequence[str]) -> Non
 
 
 def _unit(unit: str) -> str:
-    """A unit of :data:`evaluate.metrics.METRICS` in mathtext: ``rad^2 s`` -> ``rad$^2$ s``."""
+    """A unit of :data:`evaluate.metric_types.METRICS` in mathtext: ``rad^2 s`` -> ``rad$^2$ s``."""
     return re.sub(r"\^(\d)", r"$^\1$", unit)
 
 

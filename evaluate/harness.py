@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 import agents
-from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, compute_metrics
+from evaluate.metric_types import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics
+from evaluate.metrics import compute_metrics
 from evaluate.trajectory import SCALAR_SERIES, STATE_SERIES, STEP_SERIES, Trajectory
 from puma_env.env import PumaFaultyEnv
 from puma_env.observation import split_observation

@@ -49,7 +49,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from evaluate.harness import EpisodeResult, EpisodeTask
-from evaluate.metrics import METRICS
+from evaluate.metric_types import METRICS
 from evaluate.stats import bootstrap_ci, compare_to_best, interquartile_mean
 from puma_env import scenarios
 from puma_env.scenario import Scenario
@@ -189,7 +189,7 @@ class ControllerSummary:
         The note of every episode that did not end "ok" (``"ep 3: diverged at t = ..."`` in a
         study of several episodes).
     cells : dict of str to tuple of Cell
-        Metric name (a key of :data:`evaluate.metrics.METRICS`) -> one cell per joint.
+        Metric name (a key of :data:`evaluate.metric_types.METRICS`) -> one cell per joint.
     config : dict
         The controller's ``config()`` (gains), from its first episode.
     confidence, alpha : float
@@ -237,7 +237,7 @@ def summarize(results: Sequence[EpisodeResult], controllers: Sequence[str],
     controllers : sequence of str
         The controllers to summarise, in the order of the rows.
     metrics : sequence of str
-        Keys of :data:`evaluate.metrics.METRICS`.
+        Keys of :data:`evaluate.metric_types.METRICS`.
     confidence : float
         Level of the bootstrap confidence intervals.
     n_resamples : int

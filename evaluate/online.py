@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from evaluate.metrics import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, FaultMetrics
+from evaluate.metric_types import DEFAULT_SETTLE_THRESHOLD, EpisodeMetrics, FaultMetrics
 from puma_env.kernels import jit_kernel
 from puma_env.typing import BoolArray, FloatArray
 

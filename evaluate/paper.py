@@ -22,7 +22,7 @@ from puma_env.typing import FloatArray, Vector3
 __all__ = ["DIFFERENCES", "TABLE1", "ideal_isv", "implications"]
 
 #: The paper's Table 1 (section 5): row -> metric -> joints 1-3, in the units of
-#: :data:`evaluate.metrics.METRICS`.
+#: :data:`evaluate.metric_types.METRICS`.
 TABLE1: dict[str, dict[str, Vector3]] = {
     "Ref. [38]": {"iae": (8.16, 2.45, 8.15), "ise": (23.14, 2.27, 30.95),
                   "iate": (19.53, 5.61, 16.61), "isv": (277.0, 1447.5, 5067.1)},

@@ -2,7 +2,7 @@
 
 Every renderer reads a list of :class:`evaluate.montecarlo.ControllerSummary` rows and the
 metric names to show (the paper's IAE, ISE, IATE and ISV by default). Columns are (metric,
-joint) pairs, labelled with the metric's unit from :data:`evaluate.metrics.METRICS`; the best
+joint) pairs, labelled with the metric's unit from :data:`evaluate.metric_types.METRICS`; the best
 value of each column (rank 1, see :mod:`evaluate.montecarlo`) is marked: bold in markdown and
 LaTeX, ``best = true`` in CSV and JSON. A study of several episodes (Monte Carlo) shows
 ``mean [low, high]`` (the bootstrap confidence interval of the mean), ``*`` where the
@@ -35,7 +35,7 @@ from typing import Any, NamedTuple
 
 from agents.registry import presentation
 from evaluate import paper
-from evaluate.metrics import METRICS
+from evaluate.metric_types import METRICS
 from evaluate.montecarlo import Cell, ControllerSummary
 from puma_env import scenarios
 
@@ -197,7 +197,7 @@ def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] =
     summaries : sequence of ControllerSummary
         The rows.
     metrics : sequence of str
-        Keys of :data:`evaluate.metrics.METRICS`, in column order.
+        Keys of :data:`evaluate.metric_types.METRICS`, in column order.
     context : dict, optional
         Shown in the title (scenario, seed, ...).
 
