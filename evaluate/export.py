@@ -24,7 +24,8 @@ import scipy.io
 
 from evaluate.metric_types import METRICS
 from evaluate.montecarlo import ControllerSummary
-from evaluate.tables import PAPER_METRICS, label
+from evaluate.table_text import label
+from evaluate.tables import PAPER_METRICS
 from evaluate.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
 
 __all__ = ["save_table", "save_trajectory", "table_variables", "trajectory_variables"]

@@ -34,7 +34,8 @@ from matplotlib.lines import Line2D
 from agents.registry import presentation
 from evaluate.metric_types import METRICS
 from evaluate.montecarlo import Cell, ControllerSummary
-from evaluate.tables import PAPER_METRICS, label
+from evaluate.table_text import label
+from evaluate.tables import PAPER_METRICS
 from evaluate.trajectory import Trajectory
 from puma_env.dynamics import make_model
 

@@ -28,15 +28,16 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import re
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
-from agents.registry import presentation
 from evaluate import paper
 from evaluate.metric_types import METRICS
-from evaluate.montecarlo import Cell, ControllerSummary
+from evaluate.montecarlo import ControllerSummary
+from evaluate.table_text import (CI_DIGITS, METRICS_PER_BLOCK, Style, blocks, cell_text,
+                                 friedman_text, has_spread, label, legend, n_joints,
+                                 not_computed, title)
 from puma_env import scenarios
 
 __all__ = ["CI_DIGITS", "CSV_COLUMNS", "FORMATS", "LATEX_PREAMBLE_NOTE", "METRICS_PER_BLOCK",
@@ -48,128 +49,9 @@ PAPER_METRICS = ("iae", "ise", "iate", "isv")
 
 FORMATS = ("markdown", "csv", "json", "latex")
 
-METRICS_PER_BLOCK = 2  # the paper prints IAE/ISE, then IATE/ISV
-
-def label(controller: str) -> str:
-    """Display name of a controller: its class's ``label`` (:func:`agents.registry.presentation`),
-    or its registry name."""
-    return presentation(controller).label
-
-
-def _number(x: float, digits: int = 4) -> str:
-    """``digits`` significant digits (all the integer digits below 1e6), scientific below 1e-3
-    and from 1e6 on."""
-    if x == 0.0:
-        return "0"
-    magnitude = math.floor(math.log10(abs(x)))
-    if -3 <= magnitude < 6:
-        return f"{x:.{max(0, digits - 1 - magnitude)}f}"
-    return f"{x:.{digits - 1}e}"
-
-
-class _Style(NamedTuple):
-    """How a format writes a best value, a partial mark, a significance mark and no value."""
-
-    best: str
-    partial: str
-    significant: str
-    missing: str
-
-
-_MARKDOWN = _Style("**{}**", "†", "*", "–")
-_PLAIN = _Style("{}", "†", "*", "–")
-_LATEX = _Style(r"\textbf{{{}}}", r"$^\dagger$", r"$^{*}$", "--")
-
-CI_DIGITS = 3  # significant digits of a confidence limit
-
-
-def _cell_text(cell: Cell, spread: bool, style: _Style) -> str:
-    """``0.5323``, or with a spread ``0.5323 [0.412, 0.677]*``: the mean styled as best if it
-    is, the confidence interval (``[n/a]`` if there is none), ``*`` if significantly different
-    from the best; partial values marked, and shown without an interval."""
-    if cell.mean is None:
-        return style.missing
-    text = style.best.format(_number(cell.mean)) if cell.best else _number(cell.mean)
-    if cell.partial:
-        return text + style.partial
-    if spread:
-        text += (" [n/a]" if cell.ci_low is None or cell.ci_high is None else
-                 f" [{_number(cell.ci_low, CI_DIGITS)}, {_number(cell.ci_high, CI_DIGITS)}]")
-        text += style.significant if cell.significant_vs_best else ""
-    return text
-
-
-def _blocks(metrics: Sequence[str]) -> list[Sequence[str]]:
-    return [metrics[i:i + METRICS_PER_BLOCK] for i in range(0, len(metrics), METRICS_PER_BLOCK)]
-
-
-def _n_joints(summaries: Sequence[ControllerSummary], metrics: Sequence[str]) -> int:
-    return len(summaries[0].cells[metrics[0]]) if summaries else 3
-
-
-def _spread(summaries: Sequence[ControllerSummary]) -> bool:
-    return any(s.n_episodes > 1 for s in summaries)
-
-
-def _percent(x: float) -> str:
-    return f"{100.0 * x:g} %"
-
-
-def _title(context: dict[str, Any], summaries: Sequence[ControllerSummary]) -> str:
-    parts = [f"{k} {v}" for k, v in context.items()]
-    if _spread(summaries):
-        parts.append(f"mean [{_percent(summaries[0].confidence)} CI] over episodes")
-    return (f"Table 1 analog ({', '.join(parts)}). Lower is better; the best value of "
-            "each column is in bold; † marks values from the finite part of runs that did "
-            "not complete.")
-
-
-def _legend(summaries: Sequence[ControllerSummary]) -> str:
-    """How to read the statistics of a Monte Carlo table."""
-    first = summaries[0]
-    protected = (", and only where the Friedman test of the column (last row) rejects too"
-                 if len(summaries) >= 3 else "")
-    return (f"[low, high]: {_percent(first.confidence)} bootstrap confidence interval of the "
-            "mean over the completed episodes (BCa; the episodes resampled jointly for every "
-            f"controller). * differs from the best of its column at {_percent(first.alpha)} "
-            "(Wilcoxon signed-rank test against the best, Holm-corrected over the "
-            f"controllers{protected}; a run that did not complete counts as worse than any "
-            "that did). Details: docs/evaluation.md.")
-
-
-def _column_labels(metrics: Sequence[str], n_joints: int) -> list[str]:
-    return [f"{METRICS[m].label} j{j + 1}" for m in metrics for j in range(n_joints)]
-
-
-def _where(columns: Sequence[str], all_columns: Sequence[str]) -> str:
-    return "every column" if len(columns) == len(all_columns) else ", ".join(columns)
-
-
-def _not_computed(summaries: Sequence[ControllerSummary], metrics: Sequence[str]) -> list[str]:
-    """One line per (controller, reason) without a confidence interval and per reason without
-    a Friedman test, with the columns concerned; controllers that completed no episode are
-    left out (their † says it)."""
-    labels = _column_labels(metrics, _n_joints(summaries, metrics))
-    lines = []
-    for s in summaries:
-        cells = [c for m in metrics for c in s.cells[m]]
-        by_reason: dict[str, list[str]] = {}
-        for name, c in zip(labels, cells):
-            if c.ci_note and not c.partial:
-                by_reason.setdefault(c.ci_note, []).append(name)
-        lines += [f"{_percent(s.confidence)} CI of {label(s.controller)}, "
-                  f"{_where(columns, labels)}: {reason}" for reason, columns in by_reason.items()]
-    friedman: dict[str, list[str]] = {}
-    for name, c in zip(labels, (c for m in metrics for c in summaries[0].cells[m])):
-        if c.friedman_note:
-            friedman.setdefault(c.friedman_note, []).append(name)
-    lines += [f"Friedman test, {_where(columns, labels)}: {reason}"
-              for reason, columns in friedman.items()]
-    return lines
-
-
-def _friedman_text(cell: Cell) -> str:
-    return "n/a" if cell.friedman_p is None else _number(cell.friedman_p, CI_DIGITS)
+_MARKDOWN = Style("**{}**", "†", "*", "–")
+_PLAIN = Style("{}", "†", "*", "–")
+_LATEX = Style(r"\textbf{{{}}}", r"$^\dagger$", r"$^{*}$", "--")
 
 
 # --- markdown ---------------------------------------------------------------------------------
@@ -183,9 +65,9 @@ def _markdown_grid(header: list[str], rows: list[list[str]], align: str) -> str:
     return "\n".join("| " + " | ".join(line) + " |" for line in lines)
 
 
-def _metric_headers(metric: str, n_joints: int) -> list[str]:
+def _metric_headers(metric: str, joints: int) -> list[str]:
     info = METRICS[metric]
-    return [f"{info.label} j{j + 1} ({info.unit})" for j in range(n_joints)]
+    return [f"{info.label} j{j + 1} ({info.unit})" for j in range(joints)]
 
 
 def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] = PAPER_METRICS,
@@ -205,15 +87,15 @@ def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] =
     -------
     str
     """
-    spread = _spread(summaries)
-    n = _n_joints(summaries, metrics)
-    out = [_title(context or {}, summaries), ""]
+    spread = has_spread(summaries)
+    n = n_joints(summaries, metrics)
+    out = [title(context or {}, summaries), ""]
     if spread:
-        out += [_legend(summaries), ""]
-    for b, block in enumerate(_blocks(metrics)):
+        out += [legend(summaries), ""]
+    for b, block in enumerate(blocks(metrics)):
         header = ["Controller", *(h for m in block for h in _metric_headers(m, n))]
         rows = [[label(s.controller),
-                 *(_cell_text(c, spread, _MARKDOWN) for m in block for c in s.cells[m])]
+                 *(cell_text(c, spread, _MARKDOWN) for m in block for c in s.cells[m])]
                 for s in summaries]
         if b == 0:
             header.append("Status")
@@ -221,11 +103,11 @@ def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] =
                 row.append(s.status)
         if spread:
             rows.append(["Friedman p",
-                         *(_friedman_text(c) for m in block for c in summaries[0].cells[m]),
+                         *(friedman_text(c) for m in block for c in summaries[0].cells[m]),
                          *([""] if b == 0 else [])])
         align = "l" + "r" * n * len(block) + ("l" if b == 0 else "")
         out += [_markdown_grid(header, rows, align), ""]
-    missing = _not_computed(summaries, metrics) if spread else []
+    missing = not_computed(summaries, metrics) if spread else []
     if missing:
         out += ["Not computed:", *(f"- {line}" for line in missing), ""]
     out += [f"Ranks per joint (1 = best of {len(summaries)}), j1 / j2 / j3:", ""]
@@ -368,15 +250,15 @@ def to_latex(summaries: Sequence[ControllerSummary], metrics: Sequence[str] = PA
     It needs ``\\usepackage{booktabs}`` in the document's preamble (for ``\\toprule``,
     ``\\midrule``, ``\\cmidrule`` and ``\\bottomrule``).
     """
-    spread = _spread(summaries)
-    n = _n_joints(summaries, metrics)
-    blocks = _blocks(metrics)
-    width = 1 + n * max(len(b) for b in blocks)
-    caption = _title(context or {}, summaries) + (f" {_legend(summaries)}" if spread else "")
+    spread = has_spread(summaries)
+    n = n_joints(summaries, metrics)
+    metric_blocks = blocks(metrics)
+    width = 1 + n * max(len(b) for b in metric_blocks)
+    caption = title(context or {}, summaries) + (f" {legend(summaries)}" if spread else "")
     lines = [LATEX_PREAMBLE_NOTE, r"\begin{table}", r"\centering",
              rf"\caption{{{_latex_escape(caption)}}}",
              rf"\begin{{tabular}}{{l{'r' * (width - 1)}}}", r"\toprule"]
-    for b, block in enumerate(blocks):
+    for b, block in enumerate(metric_blocks):
         if b:
             lines.append(r"\midrule")
         groups = " & ".join(
@@ -387,16 +269,16 @@ def to_latex(summaries: Sequence[ControllerSummary], metrics: Sequence[str] = PA
         joints = " & ".join(str(j + 1) for _ in block for j in range(n))
         lines += [rf"Controller & {groups} \\", rules, rf"Joint & {joints} \\", r"\midrule"]
         for s in summaries:
-            cells = " & ".join(_cell_text(c, spread, _LATEX) for m in block for c in s.cells[m])
+            cells = " & ".join(cell_text(c, spread, _LATEX) for m in block for c in s.cells[m])
             lines.append(rf"{_latex_escape(label(s.controller))} & {cells} \\")
         if spread:
-            p_values = " & ".join(_friedman_text(c) for m in block for c in summaries[0].cells[m])
+            p_values = " & ".join(friedman_text(c) for m in block for c in summaries[0].cells[m])
             lines.append(rf"Friedman $p$ & {p_values} \\")
     lines.append(r"\bottomrule")
     footnotes = [f"{label(s.controller)}: {s.status}" for s in summaries
                  if s.status != "ok" and not s.status.endswith(" ok")]
     if spread:
-        footnotes += [f"Not computed: {line}" for line in _not_computed(summaries, metrics)]
+        footnotes += [f"Not computed: {line}" for line in not_computed(summaries, metrics)]
     lines += [rf"\multicolumn{{{width}}}{{l}}{{\footnotesize {_latex_escape(text)}}} \\"
               for text in footnotes]
     lines += [r"\end{tabular}", r"\end{table}"]
@@ -447,12 +329,12 @@ def compare_paper(summaries: Sequence[ControllerSummary],
                 "without --scenario, --duration or --episodes to compare like with like).", ""]
     out += ["The paper's Table 1 (Rahali et al. 2025, section 5) and ours, same indices and "
             "units:", ""]
-    for block in _blocks(shown):
+    for block in blocks(shown):
         header = ["Source", "Controller", *(h for m in block for h in _metric_headers(m, 3))]
         rows = [["paper", name, *(f"{v:g}" for m in block for v in values[m])]
                 for name, values in paper.TABLE1.items()]
         rows += [["ours", label(s.controller),
-                  *(_cell_text(c, _spread(summaries), _PLAIN) for m in block
+                  *(cell_text(c, has_spread(summaries), _PLAIN) for m in block
                     for c in s.cells[m])] for s in summaries]
         out += [_markdown_grid(header, rows, "ll" + "r" * 3 * len(block)), ""]
     out.append("Why the absolute values differ:")

@@ -62,7 +62,7 @@ from agents.gain_sets import GainSet
 from evaluate import montecarlo, stats
 from evaluate.harness import EpisodeResult, EpisodeTask
 from evaluate.runner import run_tasks
-from evaluate.tables import label
+from evaluate.table_text import label
 from puma_env import scenarios
 from puma_env.faults import BiasFault
 from puma_env.sensors import SensorNoise
