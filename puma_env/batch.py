@@ -15,8 +15,8 @@ from puma_env import sensors as sensor_models
 from puma_env.compiling import run_in_blocks
 from puma_env.faults import FAULT_KINDS
 from puma_env.kernels import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY, P_DT,
-                              P_FILTER_GAIN, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE, P_NOISE_KEY,
-                              P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
+                              P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE,
+                              P_NOISE, P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
                               P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL, P_TRAVEL,
                               P_WEIGHTS, S_SIZE, begin_step, finish_step, reset_rows, step_rows)
 from puma_env.scenario import Scenario
@@ -116,6 +116,9 @@ class ArmBatch:
         p[P_NUM_SENSOR_FAULTS] = len(sensor_faults)
         p[P_NOISE], p[P_NOISE + 1] = scenario.sensor_noise.q_std, scenario.sensor_noise.qd_std
         p[P_NOISE_KEY] = noise_key
+        p[P_IDEAL_SENSORS] = float(not (sensor_faults.size or delay or scenario.sensor_noise.enabled
+                                        or cutoff is not None
+                                        or any(scenario.encoder_resolution)))
 
     def copy_arm(self, source: int) -> None:
         """Give every arm the tables of arm ``source``."""
@@ -144,13 +147,13 @@ class ArmBatch:
     def step_arm(self, i: int, commands: FloatArray, out: FloatArray, advance: Advance) -> None:
         """Step arm ``i`` with the integration done by ``advance`` (any model or integrator);
         everything else as :meth:`step` does it."""
-        torque_cost = begin_step(i, self.params, self.faults, self.steps, self.held,
+        torque_cost = begin_step(i, self.params, self.sines, self.faults, self.steps, self.held,
                                  self.locked, self.torque, commands, out)
         x_new = np.asarray(advance(float(out[i, OUT_STEP_START]), self.x[i].copy(),
                                    out[i, OUT_DELIVERED:OUT_DELIVERED + 3].copy()),
                            dtype=np.float64)
-        finish_step(i, self.params, self.knots, self.sines, self.sensor_faults, self.x, x_new,
-                    self.steps, self.memory, self.delay, torque_cost, out, self.bounds)
+        finish_step(i, self.params, self.knots, self.sensor_faults, self.x, x_new, self.steps,
+                    self.memory, self.delay, torque_cost, out, self.bounds)
 
 
 def noise_key(scenario: Scenario, rng: Any) -> int:

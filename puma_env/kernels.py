@@ -85,7 +85,8 @@ P_DELAY = 28  # measurement delay (steps)
 P_NUM_SENSOR_FAULTS = 29  # sensor faults in use
 P_NOISE = 30  # 30..31: standard deviations of the noise on q (rad) and q' (rad/s)
 P_NOISE_KEY = 32  # key of this episode's noise draws
-P_SIZE = 33
+P_IDEAL_SENSORS = 33  # 1.0 if the sensors give the true state (no option on): the short path
+P_SIZE = 34
 
 # Fault table rows (actuator and sensor): six numbers, see table_row() of each fault class.
 FAULT_SIZE = 6
@@ -187,8 +188,15 @@ def rk4_arm(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knot
     :func:`puma_env.plant.arm_derivative`: stages at t, t + dt/2 (twice) and t + dt, with the
     payload and the disturbance at each stage time. Returns the new state [q, q'] (6 floats).
     """
+    return _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots,
+                num_sines, disturbance_torque(t, sines, i, num_sines))
+
+
+@jit(inline="always")
+def _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots, num_sines,
+         d_start):
+    """:func:`rk4_arm` given the disturbance at the step's start, ``d_start``."""
     h = 0.5 * dt
-    d_start = disturbance_torque(t, sines, i, num_sines)
     d_mid = disturbance_torque(t + h, sines, i, num_sines)
     d_end = disturbance_torque(t + dt, sines, i, num_sines)
     m_start = payload_mass(t, knots, i, num_knots)
@@ -214,7 +222,7 @@ def rk4_arm(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knot
             v2 + k * (a2 + 2.0 * b2 + 2.0 * c2 + g2), v3 + k * (a3 + 2.0 * b3 + 2.0 * c3 + g3))
 
 
-@jit
+@jit(inline="always")
 def deliver(out, i, faults, count, t, held, locked):
     """The actuator faults on the torques in ``out[i, OUT_DELIVERED:+3]``, in place (eq. 5).
 
@@ -239,16 +247,19 @@ def deliver(out, i, faults, count, t, held, locked):
         locked[i, j] = (locking >> j) & 1 == 1
 
 
-@jit
-def begin_step(i, params, faults, steps, held, locked, torque, commands, out):
+@jit(inline="always")
+def begin_step(i, params, sines, faults, steps, held, locked, torque, commands, out):
     """First part of a step of arm ``i``: the torque its joints get over the step.
 
     Saturation, the actuator's lag and rate limit (``torque``: its torque over the last step,
-    updated), then the actuator faults. Writes the torque columns of ``out[i]`` and returns
-    the torque cost ||u / u_max||^2 of the saturated command for the reward.
+    updated), then the actuator faults. Writes the torque columns and the disturbance at the
+    step's start of ``out[i]`` and returns the torque cost ||u / u_max||^2 of the saturated
+    command for the reward.
     """
     t = steps[i] * params[i, P_DT]
     out[i, OUT_STEP_START] = t
+    d1, d2, d3 = disturbance_torque(t, sines, i, int(params[i, P_NUM_SINES]))
+    out[i, OUT_DISTURBANCE], out[i, OUT_DISTURBANCE + 1], out[i, OUT_DISTURBANCE + 2] = d1, d2, d3
     torque_cost = 0.0
     for j in range(3):
         limit = params[i, P_LIMIT + j]
@@ -266,7 +277,7 @@ def begin_step(i, params, faults, steps, held, locked, torque, commands, out):
     return torque_cost
 
 
-@jit
+@jit(inline="always")
 def measure(out, i, params, sensor_faults, x, step, time, memory, delay, starting):
     """The measurement chain of :mod:`puma_env.sensors` for arm ``i`` at ``step`` (``time``).
 
@@ -275,6 +286,11 @@ def measure(out, i, params, sensor_faults, x, step, time, memory, delay, startin
     goes to the measured entries of the observation ``out[i, OUT_OBS:+6]`` (not yet clipped). ``starting``: the
     reset's measurement, which fills the delay line and starts the rate filter at rest.
     """
+    if params[i, P_IDEAL_SENSORS] != 0.0:  # the same result as the chain below, sooner
+        for s in range(6):
+            out[i, OUT_READING + s] = x[i, s]
+            out[i, OUT_OBS + s] = x[i, s]
+        return
     dt = params[i, P_DT]
     beta = params[i, P_FILTER_GAIN]
     count = int(params[i, P_NUM_SENSOR_FAULTS])
@@ -329,7 +345,7 @@ def _clip(value, bound):
     return min(max(value, -bound), bound)
 
 
-@jit
+@jit(inline="always")
 def _observe(out, i, params, x, time, bounds):
     """Reference of eq. (48) at ``time``, the error, and the observation clipped to ``bounds``.
 
@@ -351,9 +367,9 @@ def _observe(out, i, params, x, time, bounds):
     return error_cost, rate_cost
 
 
-@jit
-def finish_step(i, params, knots, sines, sensor_faults, x, x_new, steps, memory, delay,
-                torque_cost, out, bounds):
+@jit(inline="always")
+def finish_step(i, params, knots, sensor_faults, x, x_new, steps, memory, delay, torque_cost,
+                out, bounds):
     """Last part of a step of arm ``i``, from the integrated state ``x_new`` (6 values).
 
     A state beyond :data:`DIVERGENCE_LIMITS` (or not finite) ends the run as diverged and is
@@ -367,11 +383,8 @@ def finish_step(i, params, knots, sines, sensor_faults, x, x_new, steps, memory,
     if not diverged:
         for j in range(6):
             x[i, j] = x_new[j]
-    start = steps[i] * dt
     steps[i] += 1
     time = steps[i] * dt
-    d1, d2, d3 = disturbance_torque(start, sines, i, int(params[i, P_NUM_SINES]))
-    out[i, OUT_DISTURBANCE], out[i, OUT_DISTURBANCE + 1], out[i, OUT_DISTURBANCE + 2] = d1, d2, d3
     for j in range(6):
         out[i, OUT_X + j] = x[i, j]
     measure(out, i, params, sensor_faults, x, steps[i], time, memory, delay, False)
@@ -389,13 +402,16 @@ def finish_step(i, params, knots, sines, sensor_faults, x, x_new, steps, memory,
 def _step_arm(i, params, knots, sines, faults, sensor_faults, x, steps, held, locked, torque,
               memory, delay, commands, out, bounds):
     """One control step of arm ``i`` with RK4 on the AKB model; its state updated in place."""
-    torque_cost = begin_step(i, params, faults, steps, held, locked, torque, commands, out)
-    x_new = rk4_arm(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], out[i, OUT_DELIVERED],
-                    out[i, OUT_DELIVERED + 1], out[i, OUT_DELIVERED + 2], out[i, OUT_STEP_START],
-                    params[i, P_DT], knots, sines, i, int(params[i, P_NUM_KNOTS]),
-                    int(params[i, P_NUM_SINES]))
-    finish_step(i, params, knots, sines, sensor_faults, x, x_new, steps, memory, delay,
-                torque_cost, out, bounds)
+    torque_cost = begin_step(i, params, sines, faults, steps, held, locked, torque, commands,
+                             out)
+    x_new = _rk4(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], out[i, OUT_DELIVERED],
+                 out[i, OUT_DELIVERED + 1], out[i, OUT_DELIVERED + 2], out[i, OUT_STEP_START],
+                 params[i, P_DT], knots, sines, i, int(params[i, P_NUM_KNOTS]),
+                 int(params[i, P_NUM_SINES]), (out[i, OUT_DISTURBANCE],
+                                               out[i, OUT_DISTURBANCE + 1],
+                                               out[i, OUT_DISTURBANCE + 2]))
+    finish_step(i, params, knots, sensor_faults, x, x_new, steps, memory, delay, torque_cost,
+                out, bounds)
 
 
 @jit
