@@ -68,6 +68,17 @@ def vector_rate(scenario: puma_env.Scenario, num_envs: int, calls: int) -> float
     return calls * num_envs / (time.perf_counter() - start)
 
 
+def machine() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one) and its core count."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            names = [line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")]
+    except OSError:
+        names = []
+    return f"{names[0] if names else platform.processor() or platform.machine()}, " \
+           f"{os.cpu_count()} cores"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=7, help="trials of each (default 7)")
@@ -76,8 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = [("single env", lambda s: single_rate(s, 5000))]
     rows += [(f"vector env, N = {n}", lambda s, n=n: vector_rate(s, n, max(20, 400_000 // n)))
              for n in SIZES]
-    print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"{args.trials} alternating trials, medians.\n")
+    print(f"Machine: {machine()}; {args.trials} alternating trials, medians.\n")
     print("| measurement | plain steps/s | every option steps/s | every option / plain |")
     print("| --- | ---: | ---: | ---: |")
     for label, measure in rows:
