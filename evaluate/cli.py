@@ -1,5 +1,5 @@
-"""``puma-eval``: every controller on one scenario (the paper's Table 1 and Figures 3-8), or a
-Monte Carlo study over randomized scenarios.
+"""``puma-eval``: every controller on one scenario (the paper's Table 1 and Figures 3-8), a
+Monte Carlo study over randomized scenarios, or the leaderboard of a benchmark suite.
 
 Examples
 --------
@@ -10,8 +10,10 @@ Examples
     puma-eval --out results/paper --compare-paper  # tables, figures, trajectories, record
     puma-eval --episodes 20 --workers 2            # Monte Carlo over scenarios.randomized
     puma-eval --controllers ctc,aft2ftsmc,aft1ftsmc --scenario my.json --duration 4
+    puma-eval --suite ftc-v1 --gains default,tuned --out results/ftc-v1   # leaderboard
 
-See ``docs/evaluation.md`` for the outputs and conventions.
+See ``docs/evaluation.md`` for the outputs and conventions, ``docs/leaderboard.md`` for the
+suites and their score. The options are resolved and checked in :mod:`evaluate.cli_args`.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
 import shlex
 import signal
 import sys
@@ -31,11 +32,12 @@ from typing import Any, TextIO
 
 import agents
 from agents.sac import DEFAULT_MODEL_PATH
-from evaluate import export, montecarlo, outputs, tables
+from evaluate import cli_args, export, leaderboard, montecarlo, outputs, tables
+from evaluate.cli_args import MAX_EPISODES, default_controllers
 from evaluate.harness import EpisodeResult
 from evaluate.runner import StudyInterrupted, run_tasks
 from evaluate.metrics import METRICS
-from puma_env import kernels, scenarios
+from puma_env import kernels, scenarios, suites
 from puma_env.scenario import Scenario
 
 __all__ = ["MAX_EPISODES", "PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser",
@@ -46,15 +48,6 @@ TABLE_SUFFIXES = {"markdown": "md", "csv": "csv", "json": "json", "latex": "tex"
 PROPOSED = "aft2ftsmc"
 #: Named scenarios that are the paper's (its reading and the literal one) for --compare-paper.
 PAPER_SCENARIOS = ("paper", "paper-literal")
-#: Most episodes of a Monte Carlo study: their results (a few kB each, per controller) are
-#: held in memory for the tables.
-MAX_EPISODES = 1_000_000
-
-
-def default_controllers() -> list[str]:
-    """Every registered controller of the ``"classical"`` group, in registration order (the
-    paper's baselines, its controller, then a user's; :func:`agents.base.in_group`)."""
-    return agents.base.in_group("classical")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario", metavar="NAME|FILE.json",
         help=f"a named scenario ({', '.join(scenarios.available())}) or a Scenario JSON file "
              "(default: paper); not with --episodes")
+    parser.add_argument(
+        "--suite", choices=suites.names(),
+        help="run every episode of a benchmark suite (puma_env.suites) and print its "
+             "leaderboard; --out DIR writes leaderboard.json and leaderboard.md")
     parser.add_argument("--duration", type=float, metavar="SECONDS",
                         help="cut every scenario to this length (faults starting later dropped)")
     parser.add_argument("--seed", type=int, default=0,
@@ -118,131 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the Dask scheduler of --executor dask, e.g. tcp://host:8786")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress bar and no messages on stderr")
-    _add_gain_options(parser)
+    cli_args.add_gain_options(parser)
     return parser
-
-
-# --- gains: shipped or file gain sets, and one-off overrides ----------------------------------
-
-
-def _add_gain_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--gains", metavar="NAME|FILE.json",
-        help="a gain set (agents.gain_sets): a shipped one (e.g. tuned, tuned-noisy) or a JSON "
-             "file; controllers it has no gains for keep their defaults")
-    parser.add_argument(
-        "--set", dest="overrides", action="append", default=[],
-        metavar="CONTROLLER.GAIN=V[,V,V]",
-        help="override one gain, e.g. pid.kp=100,200,300 (one value for every joint, or "
-             "three); repeatable, applied after --gains")
-
-
-def _gain_kwargs(args: argparse.Namespace, parser: argparse.ArgumentParser,
-                 controllers: Sequence[str], say: TextIO | None) -> dict[str, dict[str, Any]]:
-    """The gains of ``--gains`` and ``--set``, per controller (empty for the defaults)."""
-    from agents.gain_sets import load_gain_set
-
-    kwargs: dict[str, dict[str, Any]] = {name: {} for name in controllers}
-    if args.gains is not None:
-        try:
-            gain_set = load_gain_set(args.gains)
-        except ValueError as exc:
-            parser.error(f"--gains: {exc}")
-        for name in controllers:
-            if name in gain_set.controllers:
-                kwargs[name] = gain_set.gains_for(name)
-        missing = [n for n in controllers if n not in gain_set.controllers]
-        if missing and say is not None:
-            print(f"puma-eval: gain set {gain_set.name!r} has no gains for {missing}: "
-                  "defaults used", file=say)
-    for override in args.overrides:
-        target, _, values = override.partition("=")
-        name, _, gain = target.partition(".")
-        if name not in kwargs or not gain or not values:
-            parser.error(f"--set {override!r}: expected CONTROLLER.GAIN=V[,V,V] with a "
-                         f"controller of this run ({', '.join(controllers)})")
-        try:
-            numbers = [float(v) for v in values.split(",")]
-        except ValueError:
-            parser.error(f"--set {override!r}: the values must be numbers")
-        kwargs[name][gain] = numbers if len(numbers) > 1 else numbers[0]
-    for name, gains in kwargs.items():
-        try:
-            agents.make(name, **gains)
-        except (TypeError, ValueError) as exc:
-            parser.error(f"gains of {name}: {exc}")
-    return {name: gains for name, gains in kwargs.items() if gains}
-
-
-def _split(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip()]
-
-
-def _import_plugin(spec: str, parser: argparse.ArgumentParser) -> None:
-    """Import a module by name, or a ``.py`` file by path (its controllers then register);
-    the tasks carry ``spec`` too, so worker processes import it the same way."""
-    try:
-        agents.base.import_plugins([spec])
-    except Exception as exc:  # noqa: BLE001 - any failure of the user's code is a usage error
-        parser.error(f"--import {spec}: {type(exc).__name__}: {exc}")
-
-
-def _load_scenario(spec: str, parser: argparse.ArgumentParser) -> Scenario:
-    """The scenario of ``--scenario`` (:func:`puma_env.scenarios.resolve`); a sampler, or
-    anything that cannot be read, is a usage error."""
-    try:
-        scenario = scenarios.resolve(spec)
-    except (OSError, ValueError, TypeError) as exc:
-        parser.error(f"--scenario {spec}: {exc}")
-    if not isinstance(scenario, Scenario):
-        parser.error(f"--scenario {spec!r} draws a scenario at random: for randomized "
-                     "scenarios use --episodes N")
-    return scenario
-
-
-def _sac_unusable(model: Path | None) -> str | None:
-    """Why SAC cannot be evaluated with ``model`` (a zip path), or None if it can."""
-    if "sac" not in agents.available():
-        return "no 'sac' policy is registered in agents"
-    if model is None:
-        return f"no model given (--sac-model) and none shipped at {DEFAULT_MODEL_PATH}"
-    try:
-        agents.make("sac", model_path=model)
-    except Exception as exc:  # noqa: BLE001 - any reason not to run it is reported
-        return f"{type(exc).__name__}: {exc}"
-    return None
-
-
-def _controllers(args: argparse.Namespace, parser: argparse.ArgumentParser,
-                 say: TextIO | None) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """The controllers to run, in the user's order, and the extra arguments of each.
-
-    SAC asked for (named in ``--controllers`` or given ``--sac-model``) and unusable is a
-    usage error; SAC joining the default set because a model is shipped is skipped with the
-    reason on ``say`` instead.
-    """
-    registered = agents.available()
-    named = _split(args.controllers) if args.controllers else None
-    unknown = [n for n in named or () if n not in registered and n != "sac"]
-    if unknown:
-        parser.error(f"unknown controller(s) {unknown}; registered: {registered}")
-    controllers = list(named) if named else default_controllers()
-    model = args.sac_model or (DEFAULT_MODEL_PATH if DEFAULT_MODEL_PATH.is_file() else None)
-    asked = args.sac_model is not None or "sac" in controllers
-    kwargs: dict[str, dict[str, Any]] = {}
-    if asked or (named is None and model is not None):
-        reason = _sac_unusable(model)
-        if reason is None:
-            if "sac" not in controllers:
-                controllers.append("sac")
-            kwargs["sac"] = {"model_path": str(model)}
-        elif asked:
-            parser.error(f"SAC cannot be evaluated: {reason}")
-        elif say is not None:
-            print(f"puma-eval: SAC skipped: {reason}", file=say)
-    if not controllers:
-        parser.error("no controller to evaluate")
-    return controllers, kwargs
 
 
 def _unlike_paper(study: Sequence[tuple[Scenario, int]], monte_carlo: bool) -> str | None:
@@ -383,34 +257,6 @@ def _executor(args: argparse.Namespace) -> Iterator[Any]:
         yield client.get_executor()
 
 
-def _check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser,
-                     say: TextIO | None) -> None:
-    """Every bad value is a one-line usage error (exit 2), before anything runs."""
-    if args.workers < 1:
-        parser.error("--workers must be >= 1")
-    if args.workers > (os.cpu_count() or 1) and say is not None:
-        print(f"puma-eval: warning: --workers {args.workers} exceeds the {os.cpu_count()} "
-              "cores of this machine; the extra processes only compete for them", file=say)
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
-    if args.duration is not None and not 0.0 < args.duration < float("inf"):
-        parser.error(f"--duration must be a positive, finite number of seconds, got "
-                     f"{args.duration}")
-    if args.controllers is not None and not _split(args.controllers):
-        parser.error(f"--controllers {args.controllers!r} names no controller")
-    if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
-        parser.error(f"--episodes must lie in [1, {MAX_EPISODES}] (each episode's results "
-                     f"are kept in memory), got {args.episodes}")
-    if (args.resume or args.overwrite) and args.out is None:
-        parser.error("--resume and --overwrite need --out DIR")
-    if args.resume and args.overwrite:
-        parser.error("--resume and --overwrite exclude each other")
-    if args.executor == "dask" and not args.scheduler:
-        parser.error("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-    if args.scheduler and args.executor != "dask":
-        parser.error("--scheduler goes with --executor dask")
-
-
 class _Terminated(KeyboardInterrupt):
     """SIGTERM outside the study's own handling (while writing the outputs, say)."""
 
@@ -443,11 +289,13 @@ def _main(argv: Sequence[str] | None) -> int:
     args = parser.parse_args(argv)
     say = None if args.quiet else sys.stderr
     for spec in args.imports:
-        _import_plugin(spec, parser)
-    metrics = tuple(METRICS) if args.metrics == "all" else tuple(_split(args.metrics))
+        cli_args.import_plugin(spec, parser)
+    metrics = tuple(METRICS) if args.metrics == "all" else tuple(cli_args.split(args.metrics))
     if not metrics or set(metrics) - set(METRICS):
         parser.error(f"--metrics {args.metrics!r}: choose from {list(METRICS)} or 'all'")
-    _check_arguments(args, parser, say)
+    cli_args.check_arguments(args, parser, say)
+    if args.suite is not None:
+        return _run_suite(args, parser, argv, say)
     figures = args.out is not None if args.figures is None else args.figures
     if figures and args.out is None:
         parser.error("--figures needs --out DIR")
@@ -458,42 +306,25 @@ def _main(argv: Sequence[str] | None) -> int:
         study = montecarlo.sample_scenarios(args.seed, args.episodes, duration=args.duration)
         scenario_label = "randomized"
     else:
-        scenario = _load_scenario(args.scenario or "paper", parser)
+        scenario = cli_args.load_scenario(args.scenario or "paper", parser)
         if args.duration is not None:
             scenario = scenario.truncated(args.duration)
         study = [(scenario, args.seed)]
         scenario_label = scenario.name
-    controllers, policy_kwargs = _controllers(args, parser, say)
-    for name, gains in _gain_kwargs(args, parser, controllers, say).items():
-        policy_kwargs[name] = {**policy_kwargs.get(name, {}), **gains}
+    controllers, policy_kwargs = cli_args.controllers(args, parser, say)
+    gains, _, _ = cli_args.gain_kwargs(args.gains, args.overrides, parser, controllers, say)
+    for name, own in gains.items():
+        policy_kwargs[name] = {**policy_kwargs.get(name, {}), **own}
     _compile_kernels(study, controllers, policy_kwargs, say)
 
     tasks = montecarlo.tasks(controllers, study, policy_kwargs=policy_kwargs,
                              keep_trajectories=args.out is not None and args.episodes is None,
                              imports=args.imports)
-    journal = None
-    if args.out is not None:
-        try:
-            journal = outputs.claim(args.out, tasks, shlex.join(["puma-eval", *argv]),
-                                    resume=args.resume, overwrite=args.overwrite)
-        except outputs.OutputError as exc:
-            parser.error(str(exc))
-    start = time.perf_counter()
-    interrupted, status = None, 0
-    try:
-        with _executor(args) as executor:
-            results = run_tasks(tasks, workers=args.workers, progress=say is not None,
-                                executor=executor, journal=journal)
-    except StudyInterrupted as stop:
-        results = [r for r in stop.results if r is not None]
-        interrupted = f"after {len(results)} of {len(tasks)} episodes"
-        status = 128 + stop.signal_number
+    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    if interrupted is not None:
         figures = False  # out fast: the tables and the record only; --resume draws them
-        print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
-              file=sys.stderr)
         if not results:
             return status
-    wall_time = time.perf_counter() - start
     summaries = montecarlo.summarize(results, controllers)
     context = {"scenario": scenario_label, "seed": args.seed, "episodes": len(study)}
     if interrupted is not None:
@@ -510,8 +341,77 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.out is not None:
         _write_outputs(args.out, figures, argv, args, study, results, summaries, metrics,
                        context, wall_time, interrupted)
+    _say_done(say, args, f"{len(controllers)} controller(s) x {len(study)} episode(s)",
+              wall_time)
+    return status
+
+
+def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.ArgumentParser,
+               argv: Sequence[str]) -> tuple[list[EpisodeResult], float, str | None, int]:
+    """Claim ``--out DIR`` (its journal), run the tasks; returns the results (those finished,
+    if interrupted), the wall time, what was interrupted (or None) and the exit status."""
+    journal = None
+    if args.out is not None:
+        try:
+            journal = outputs.claim(args.out, tasks, shlex.join(["puma-eval", *argv]),
+                                    resume=args.resume, overwrite=args.overwrite)
+        except outputs.OutputError as exc:
+            parser.error(str(exc))
+    start = time.perf_counter()
+    try:
+        with _executor(args) as executor:
+            results = run_tasks(tasks, workers=args.workers, progress=not args.quiet,
+                                executor=executor, journal=journal)
+    except StudyInterrupted as stop:
+        results = [r for r in stop.results if r is not None]
+        print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
+              file=sys.stderr)
+        return (results, time.perf_counter() - start,
+                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number)
+    return results, time.perf_counter() - start, None, 0
+
+
+def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time: float) -> None:
     if say is not None:
         where = f"; outputs in {args.out}" if args.out is not None else ""
-        print(f"puma-eval: {len(controllers)} controller(s) x {len(study)} episode(s) in "
-              f"{wall_time:.1f} s{where}", file=say)
+        print(f"puma-eval: {what} in {wall_time:.1f} s{where}", file=say)
+
+
+def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
+               say: TextIO | None) -> int:
+    """``--suite NAME``: every episode of the suite for every row (controller x gain set),
+    scored and printed as one leaderboard (:mod:`evaluate.leaderboard`); ``--out DIR`` adds
+    ``leaderboard.json`` and ``leaderboard.md``. An interrupted run writes no leaderboard
+    (every score needs every episode): ``--resume`` finishes it."""
+    suite = suites.load(args.suite)
+    episodes = suite.episodes()
+    if args.duration is not None:
+        episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
+    controllers, policy_kwargs = cli_args.controllers(args, parser, say)
+    rows = cli_args.gain_rows(args, parser, controllers, policy_kwargs, say)
+    _compile_kernels([(s, seed) for _, s, seed in episodes[:1]], controllers, policy_kwargs,
+                     say)
+    tasks = leaderboard.suite_tasks(episodes, rows, imports=args.imports)
+    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    if interrupted is not None:
+        return status
+    versions = outputs.versions()
+    run = {"command": shlex.join(["puma-eval", *argv]),
+           "package": {"name": "puma-faulty", "version": versions.get("puma-faulty", "unknown"),
+                       "git_commit": outputs.git_commit(), "versions": versions},
+           "wall_time_s": wall_time}
+    info = {"name": suite.name, "version": suite.version, "sha256": suite.checksum(),
+            "complete": args.duration is None, "duration_s": args.duration}
+    configs = [results[r].config for r in range(len(rows))]
+    board = leaderboard.document(info, rows, configs, episodes, results, run=run)
+    text = leaderboard.markdown(board)
+    as_json = json.dumps(board, indent=1, allow_nan=False) + "\n"
+    print(text if args.format == "markdown" else as_json, end="")
+    if args.out is not None:
+        outputs.write_files(args.out, {
+            "leaderboard.json": lambda path: path.write_text(as_json, encoding="utf-8"),
+            "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8")},
+            quiet=args.quiet)
+    _say_done(say, args, f"{len(rows)} row(s) x {len(episodes)} episode(s) of {suite.name}",
+              wall_time)
     return status

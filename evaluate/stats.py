@@ -209,6 +209,91 @@ def _bootstrap_means(x: FloatArray, present: BoolArray, confidence: float,
     return out
 
 
+def stratified_bootstrap_ci(values: ArrayLike, strata: ArrayLike, *,
+                            confidence: float = 0.95, n_resamples: int = 9999, seed: int = 0,
+                            method: str = "BCa") -> list[Interval]:
+    """Bootstrap intervals of the stratum-balanced mean of each series, resampling episodes
+    within their strata, jointly for every series.
+
+    The statistic is the mean over the strata of the mean within each stratum, so every
+    stratum weighs the same whatever its size; a resample draws, in every stratum, as many of
+    its episodes with replacement as it has (``scipy.stats.bootstrap`` with one sample of
+    episode indices per stratum), the same draws for every series (paired, as
+    :func:`bootstrap_ci`). A stratum of one episode is not resampled: it adds a constant.
+
+    Parameters
+    ----------
+    values : array_like, shape (n_episodes,) or (n_episodes, n_series)
+        Finite numbers (no missing values).
+    strata : array_like, shape (n_episodes,)
+        The stratum of each episode (any labels).
+    confidence, n_resamples, seed, method
+        As in :func:`bootstrap_ci`.
+
+    Returns
+    -------
+    list of Interval
+        One per series: no interval (``None``, with a note) when no stratum has two
+        episodes; the point interval ``(x, x)`` when no resampled stratum varies.
+
+    Examples
+    --------
+    >>> [i.low for i in stratified_bootstrap_ci([1.0, 1.0, 3.0, 3.0], ["a", "a", "b", "b"])]
+    [2.0]
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    x = np.asarray(values, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    labels = np.asarray(strata)
+    if x.ndim != 2 or labels.shape != (x.shape[0],) or x.shape[0] == 0:
+        raise ValueError(f"need values (n_episodes, n_series) and strata (n_episodes,), got "
+                         f"shapes {x.shape} and {labels.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError("values must be finite")
+    groups = [x[labels == label] for label in dict.fromkeys(labels.tolist())]
+    fixed = np.zeros(x.shape[1]) + sum(g.mean(axis=0) for g in groups if len(g) == 1)
+    varied = [g for g in groups if len(g) > 1]
+    point = (fixed + sum(g.mean(axis=0) for g in varied)) / len(groups)
+    if not varied:
+        return [Interval(None, None, "no stratum of two episodes")] * x.shape[1]
+    constant = np.all([np.ptp(g, axis=0) == 0.0 for g in varied], axis=0)
+    intervals = {s: Interval(float(point[s]), float(point[s])) for s in np.flatnonzero(constant)}
+    todo = np.flatnonzero(~constant)
+    if todo.size:
+        intervals.update(zip(todo, _stratified_means(
+            [g[:, todo] for g in varied], fixed[todo],
+            len(groups), confidence, n_resamples, seed, method)))
+    return [intervals[s] for s in range(x.shape[1])]
+
+
+def _stratified_means(varied: list[FloatArray], fixed: FloatArray, n_strata: int,
+                      confidence: float, n_resamples: int, seed: int,
+                      method: str) -> list[Interval]:
+    """:func:`stratified_bootstrap_ci` of series that vary in some stratum."""
+    n = sum(len(g) for g in varied)
+
+    def means(*indices: NDArray[np.integer], axis: int = -1) -> FloatArray:
+        total = fixed
+        for group, index in zip(varied, indices):
+            counts = _index_counts(np.moveaxis(index, axis, -1), len(group))
+            total = total + counts @ group / len(group)
+        return np.moveaxis(total / n_strata, -1, 0)
+
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)  # NaN: reported below
+        result = stats.bootstrap(tuple(np.arange(len(g)) for g in varied), means,
+                                 n_resamples=n_resamples, vectorized=True,
+                                 batch=max(1, BOOTSTRAP_BATCH_ELEMENTS // n),
+                                 confidence_level=confidence, method=method,
+                                 rng=np.random.default_rng(seed))
+    low = np.atleast_1d(result.confidence_interval.low)
+    high = np.atleast_1d(result.confidence_interval.high)
+    return [Interval(None, None, f"{method} interval undefined")
+            if np.isnan(lo) or np.isnan(hi) else Interval(float(lo), float(hi))
+            for lo, hi in zip(low, high)]
+
+
 def _paired_matrix(values: ArrayLike) -> FloatArray:
     """``values`` as a float matrix (episodes, controllers), checked: no NaN, no -inf."""
     x = np.asarray(values, dtype=float)
@@ -379,4 +464,4 @@ def compare_to_best(values: ArrayLike, best: int,
 
 
 __all__ = ["Comparison", "Interval", "TestResult", "bootstrap_ci", "compare_to_best",
-           "friedman", "holm", "interquartile_mean", "wilcoxon_holm"]
+           "friedman", "holm", "interquartile_mean", "stratified_bootstrap_ci", "wilcoxon_holm"]
