@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import agents.base
-from evaluate import cli
+from evaluate import cli, cli_args
 from evaluate.figures import EXTRA_COLOURS, FIGURE_FILES, colours
 from evaluate.metrics import METRICS
 from evaluate.trajectory import Trajectory
@@ -226,7 +226,7 @@ def test_a_shipped_sac_model_that_does_not_load_is_skipped_with_the_reason(
         capsys, monkeypatch, tmp_path):
     broken = tmp_path / "sac_puma.zip"
     broken.write_bytes(b"not a model")
-    monkeypatch.setattr(cli, "DEFAULT_MODEL_PATH", broken)
+    monkeypatch.setattr(cli_args, "DEFAULT_MODEL_PATH", broken)
     assert cli.main(["--duration", "0.05", "--format", "json"]) == 0
     captured = capsys.readouterr()
     assert "puma-eval: SAC skipped: FileNotFoundError: no metadata " in captured.err
