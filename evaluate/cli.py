@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="puma-eval",
         description="Score controllers on PumaFaulty-v0: the paper's Table 1 analog (IAE, ISE, "
-                    "IATE, ISV per joint) on one scenario, or a Monte Carlo study.",
+                    "IATE, ISV per joint) on one scenario, a Monte Carlo study, or the "
+                    "leaderboard of a benchmark suite (--suite).",
         epilog="Outputs and conventions: docs/evaluation.md.")
     parser.add_argument(
         "--controllers", metavar="LIST",

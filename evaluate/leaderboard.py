@@ -50,6 +50,9 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "leaderboard-v1.json
 #: Episode costs below this (rad s) count as this: a perfect episode would make a geometric
 #: mean 0 whatever the others.
 COST_FLOOR = 1e-9
+#: The interval's level, and the bootstrap's resamples and seed (the same costs always give
+#: the same intervals).
+CONFIDENCE, RESAMPLES, BOOTSTRAP_SEED = 0.95, 9999, 0
 SCORE_DEFINITION = (
     "Episode cost: the summed IAE over joints 1-3 (rad s), plus for a lost (diverged or failed) "
     f"episode 3 x {LOST_ERROR:.4g} rad x (time lost + {LOST_MARGIN:g} s) (evaluate.tuning."
@@ -133,8 +136,9 @@ class Scores:
     comparisons: list[stats.Comparison]
 
 
-def score(costs: Any, families: Sequence[str], *, confidence: float = 0.95,
-          n_resamples: int = 9999, seed: int = 0, alpha: float = 0.05) -> Scores:
+def score(costs: Any, families: Sequence[str], *, confidence: float = CONFIDENCE,
+          n_resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED,
+          alpha: float = 0.05) -> Scores:
     """Family scores, scores, intervals, ranks and tests of a cost matrix.
 
     Parameters
@@ -237,9 +241,9 @@ def document(suite: Mapping[str, Any], rows: Sequence[Row], configs: Sequence[di
                   "families": [{"name": n, "episodes": families.count(n)}
                                for n in scores.families]},
         "scoring": {"definition": SCORE_DEFINITION, "unit": "rad s",
-                    "cost_floor": COST_FLOOR, "confidence": 0.95,
-                    "bootstrap": {"method": "BCa", "resamples": 9999, "seed": 0,
-                                  "stratified_by": "family"},
+                    "cost_floor": COST_FLOOR, "confidence": CONFIDENCE,
+                    "bootstrap": {"method": "BCa", "resamples": RESAMPLES,
+                                  "seed": BOOTSTRAP_SEED, "stratified_by": "family"},
                     "test": "Wilcoxon signed-rank on log costs vs the best, Holm, Friedman",
                     "alpha": alpha},
         "friedman": {"statistic": scores.friedman.statistic,
