@@ -289,10 +289,11 @@ RECIPES: dict[str, SuiteRecipe] = {
                 partial(sampled, partial(scenarios.randomized, max_faults=4, max_bias=380.0,
                                          max_payload=20.0, disturbance_scale=(2.0, 4.0),
                                          vary_motion=True), 14_003, 64, min_faults=2)),
-            # Families to come (scenario keys sensor_faults, encoder_resolution,
-            # velocity_filter_hz, measurement_delay_steps, actuator): one FamilyRecipe each
-            # here, e.g. FamilyRecipe("lagged", "...", partial(sampled, scenarios.randomized,
-            # 14_005, 32, min_faults=1, changes={"actuator": {...}})).
+            # Families to come before the release (sensor-faults, lagged, measurement): one
+            # FamilyRecipe each here, e.g. FamilyRecipe("lagged", "...", partial(sampled,
+            # partial(scenarios.randomized, actuator_time_constant=(0.002, 0.01)), 14_004, 32,
+            # min_faults=1)); then `python -m puma_env.suites build ftc-v1` and the new digest
+            # in tests/test_suites.py (docs/leaderboard.md, "Adding a family").
         )),
 }
 

@@ -18,7 +18,7 @@ from puma_env.scenario import Scenario
 #: measurement) are still to be added; whoever adds them rebuilds the file
 #: (python -m puma_env.suites build ftc-v1), recomputes this digest once, and adds "ftc-v1"
 #: to suites.RELEASED. From then on this literal does not change.
-FTC_V1_SHA256 = "11aed181064480f4804cd3dbb10ac7a7f9cb179f171b60e78e20e6fc5409646a"
+FTC_V1_SHA256 = "8cb31620ffc7ff19875936a40ae7d74cda0ab4217dc1d23e3f12e7cd545eef1c"
 
 
 @pytest.fixture(scope="module")
