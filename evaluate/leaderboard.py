@@ -41,8 +41,9 @@ from evaluate.tables import label
 from evaluate.tuning import LOST_ERROR, LOST_MARGIN, episode_cost
 from puma_env.scenario import Scenario
 
-__all__ = ["COST_FLOOR", "FORMAT", "Row", "SCHEMA_PATH", "SCORE_DEFINITION", "Scores",
-           "document", "episode_costs", "markdown", "schema", "score", "suite_tasks"]
+__all__ = ["BOOTSTRAP_SEED", "CONFIDENCE", "COST_FLOOR", "FORMAT", "RESAMPLES", "Row",
+           "SCHEMA_PATH", "SCHEMA_VERSION", "SCORE_DEFINITION", "STATISTICS_DEFINITION",
+           "Scores", "document", "episode_costs", "markdown", "schema", "score", "suite_tasks"]
 
 FORMAT = "puma-faulty leaderboard"
 SCHEMA_VERSION = 1

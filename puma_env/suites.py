@@ -51,6 +51,10 @@ import numpy as np
 from puma_env import scenarios
 from puma_env.scenario import Scenario
 
+__all__ = ["FTC_V1_ENCODER_NOISE", "RECIPES", "RELEASED", "SUITE_DATA", "Family", "FamilyRecipe",
+           "Suite", "SuiteRecipe", "build", "canonical_json", "data_path", "load", "main", "names",
+           "repeated", "sampled", "write"]
+
 #: Where the suites' content is stored (package data), one ``<name>.json`` per suite.
 SUITE_DATA = Path(__file__).resolve().parent / "suite_data"
 #: Suites released: frozen for good (``build`` refuses to write them again).
