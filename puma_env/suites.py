@@ -50,6 +50,7 @@ import numpy as np
 
 from puma_env import scenarios
 from puma_env.scenario import Scenario
+from puma_env.sensors import PUMA560_ENCODER_RESOLUTION
 
 __all__ = ["FTC_V1_ENCODER_NOISE", "RECIPES", "RELEASED", "SUITE_DATA", "Family", "FamilyRecipe",
            "Suite", "SuiteRecipe", "build", "canonical_json", "data_path", "load", "main", "names",
@@ -240,12 +241,13 @@ def repeated(make: Callable[[], Scenario], seed: int, n: int,
 
 
 def sampled(sampler: Callable[[np.random.Generator], Scenario], seed: int, n: int, *,
-            min_faults: int = 0,
+            min_faults: int = 0, min_sensor_faults: int = 0,
             changes: Mapping[str, Any] | None = None) -> list[tuple[dict[str, Any], int]]:
     """``n`` scenarios from ``sampler``, as ``puma-eval --episodes`` draws them: episode ``i``
     from child ``i`` of ``numpy.random.SeedSequence(seed)``, split into the scenario's stream
-    and its env seed. A draw with fewer than ``min_faults`` faults is redrawn from the same
-    stream; ``changes`` are set in every scenario's dict (a field the sampler does not draw).
+    and its env seed. A draw with fewer than ``min_faults`` actuator faults or
+    ``min_sensor_faults`` sensor faults is redrawn from the same stream; ``changes`` are set in
+    every scenario's dict (a field the sampler does not draw).
     """
     drawn = []
     for child in np.random.SeedSequence(seed).spawn(n):
@@ -253,7 +255,8 @@ def sampled(sampler: Callable[[np.random.Generator], Scenario], seed: int, n: in
         rng = np.random.default_rng(scenario_stream)
         for _ in range(MAX_REDRAWS):
             scenario = sampler(rng)
-            if len(scenario.faults) >= min_faults:
+            if (len(scenario.faults) >= min_faults
+                    and len(scenario.sensor_faults) >= min_sensor_faults):
                 break
         else:
             raise ValueError(f"no draw with {min_faults} faults in {MAX_REDRAWS}")
@@ -266,7 +269,9 @@ RECIPES: dict[str, SuiteRecipe] = {
     "ftc-v1": SuiteRecipe(
         name="ftc-v1", version=1,
         description="Fault-tolerant tracking of the PUMA560 (joints 1-3): the paper's scenario, "
-                    "with encoder noise, randomized actuator faults, and hard cases.",
+                    "with encoder noise, on lagged drives and as real joint sensors measure "
+                    "it; randomized actuator faults, hard cases, sensor faults, and actuator "
+                    "faults on lagged drives.",
         families=(
             FamilyRecipe(
                 "paper",
@@ -293,11 +298,38 @@ RECIPES: dict[str, SuiteRecipe] = {
                 partial(sampled, partial(scenarios.randomized, max_faults=4, max_bias=380.0,
                                          max_payload=20.0, disturbance_scale=(2.0, 4.0),
                                          vary_motion=True), 14_003, 64, min_faults=2)),
-            # Families to come before the release (sensor-faults, lagged, measurement): one
-            # FamilyRecipe each here, e.g. FamilyRecipe("lagged", "...", partial(sampled,
-            # partial(scenarios.randomized, actuator_time_constant=(0.002, 0.01)), 14_004, 32,
-            # min_faults=1)); then `python -m puma_env.suites build ftc-v1` and the new digest
-            # in tests/test_suites.py (docs/leaderboard.md, "Adding a family").
+            FamilyRecipe(
+                "paper-lagged",
+                "The paper's scenario on drives with a 5 ms lag and a 2e4 N m/s torque rate "
+                "limit (actuator dynamics before the faults): one episode.",
+                partial(repeated, scenarios.paper, 14_004, 1,
+                        {"actuator": {"time_constant": [0.005] * 3,
+                                      "rate_limit": [20000.0] * 3}})),
+            FamilyRecipe(
+                "paper-measured",
+                "The paper's scenario as a real joint measures it: the PUMA 560's encoder "
+                "resolution (1.0e-4, 5.8e-5, 1.17e-4 rad), the rate a 100 Hz filtered "
+                "difference of the angle, a 1-step delay and encoder-level noise; 8 noise seeds.",
+                partial(repeated, scenarios.paper, 14_005, 8,
+                        {"encoder_resolution": list(PUMA560_ENCODER_RESOLUTION),
+                         "velocity_filter_hz": 100.0, "measurement_delay_steps": 1,
+                         "sensor_noise": FTC_V1_ENCODER_NOISE})),
+            FamilyRecipe(
+                "sensor-faults",
+                "scenarios.randomized without actuator faults and with 1-2 sensor faults "
+                "(stuck, bias, drift, dropout on angle or rate readings; stuck ones release "
+                "after 0.1-1 s), payload 0-10 kg, disturbance x 0-2.",
+                partial(sampled, partial(scenarios.randomized, max_faults=0,
+                                         max_sensor_faults=2), 14_006, 32,
+                        min_sensor_faults=1)),
+            FamilyRecipe(
+                "lagged",
+                "scenarios.randomized with at least one actuator fault on drives with lags of "
+                "2-10 ms and torque rate limits of 1e4-5e4 N m/s per joint.",
+                partial(sampled, partial(scenarios.randomized,
+                                         actuator_time_constant=(0.002, 0.01),
+                                         actuator_rate_limit=(1e4, 5e4)), 14_007, 32,
+                        min_faults=1)),
         )),
 }
 

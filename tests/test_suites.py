@@ -18,7 +18,7 @@ from puma_env.scenario import Scenario
 #: measurement) are still to be added; whoever adds them rebuilds the file
 #: (python -m puma_env.suites build ftc-v1), recomputes this digest once, and adds "ftc-v1"
 #: to suites.RELEASED. From then on this literal does not change.
-FTC_V1_SHA256 = "8cb31620ffc7ff19875936a40ae7d74cda0ab4217dc1d23e3f12e7cd545eef1c"
+FTC_V1_SHA256 = "7643c2e2b3cfa4681f2cc5f529e689a13dbf7344eb94015b43fb3f08f081ba70"
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +40,10 @@ def test_the_data_file_is_what_the_recipe_draws(ftc_v1):
 
 
 def test_ftc_v1_families_sizes_and_episodes(ftc_v1):
-    assert [f.name for f in ftc_v1.families] == ["paper", "paper-noisy", "actuator-faults",
-                                                  "hard"]
-    assert [len(f) for f in ftc_v1.families] == [1, 16, 80, 64]
+    assert [f.name for f in ftc_v1.families] == [
+        "paper", "paper-noisy", "actuator-faults", "hard", "paper-lagged", "paper-measured",
+        "sensor-faults", "lagged"]
+    assert [len(f) for f in ftc_v1.families] == [1, 16, 80, 64, 1, 8, 32, 32]
     assert 150 <= len(ftc_v1) <= 250 and ftc_v1.version == 1
     episodes = ftc_v1.episodes()
     assert len(episodes) == len(ftc_v1)
