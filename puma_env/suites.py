@@ -27,8 +27,10 @@ Examples
 >>> suites.names()
 ['ftc-v1']
 >>> suite = suites.load("ftc-v1")
->>> [family.name for family in suite.families]
+>>> [family.name for family in suite.families][:4]
 ['paper', 'paper-noisy', 'actuator-faults', 'hard']
+>>> len(suite), len(suite.families)
+(234, 8)
 >>> family, scenario, seed = suite.episodes()[0]
 >>> family, scenario.name, scenario.duration
 ('paper', 'paper-0', 10.0)
@@ -59,7 +61,7 @@ __all__ = ["FTC_V1_ENCODER_NOISE", "RECIPES", "RELEASED", "SUITE_DATA", "Family"
 #: Where the suites' content is stored (package data), one ``<name>.json`` per suite.
 SUITE_DATA = Path(__file__).resolve().parent / "suite_data"
 #: Suites released: frozen for good (``build`` refuses to write them again).
-RELEASED: frozenset[str] = frozenset()
+RELEASED: frozenset[str] = frozenset({"ftc-v1"})
 #: Encoder-level measurement noise of ``paper-noisy`` (rad, rad/s): the values of
 #: ``evaluate.tuning.ENCODER_NOISE`` when ftc-v1 was drawn, written out here since a suite
 #: must not follow a later change of that constant (nor depend on the judge's package).
