@@ -1,16 +1,17 @@
 """Checks of the numbers a controller is given: gains and the control period.
 
-Numbers must be real (``int``, ``float`` and their numpy kinds, never ``bool``, ``str``,
-``complex`` or ``None``) and finite; each check raises :class:`ValueError` naming the value.
+They are the checks of every scenario field (:mod:`puma_env.validation`), so a gain and a
+scenario value are refused alike: numbers must be real (``int``, ``float`` and their numpy
+kinds, never ``bool``, ``str``, ``complex`` or ``None``) and finite, and a
+:class:`puma_env.validation.FieldError` (a ``ValueError``) names the value.
 """
 
 from __future__ import annotations
 
-import numbers
+import math
 from typing import Any
 
-import numpy as np
-
+from puma_env import validation
 from puma_env.typing import Vector3
 
 __all__ = ["per_joint", "real_number"]
@@ -19,28 +20,12 @@ __all__ = ["per_joint", "real_number"]
 def real_number(name: str, value: Any) -> float:
     """``value`` as a finite float, refusing bool, str, complex and None by ``name``.
 
-    Parameters
-    ----------
-    name : str
-        The value's name, for the message.
-    value : object
-        An int, float or numpy real scalar.
-
-    Returns
-    -------
-    float
-
     Raises
     ------
     ValueError
         If ``value`` is not a real number or is not finite.
     """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not np.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return number
+    return validation.real(name, value)
 
 
 def per_joint(name: str, value: Any, *, minimum: float = 0.0,
@@ -58,21 +43,10 @@ def per_joint(name: str, value: Any, *, minimum: float = 0.0,
     inclusive : bool
         Whether an entry may equal ``minimum``.
 
-    Returns
-    -------
-    Vector3
-
     Raises
     ------
     ValueError
-        Naming ``name``, if ``value`` is not 1 or 3 finite real numbers within the bound.
+        Naming the entry (``kp[1]``), if ``value`` is not 1 or 3 finite real numbers within
+        the bound.
     """
-    items = list(value) if isinstance(value, (tuple, list, np.ndarray)) else [value] * 3
-    if len(items) != 3:
-        raise ValueError(f"{name} must be a number or 3 numbers (one per joint), got {value!r}")
-    first, second, third = (real_number(f"{name}[{j}]", x) for j, x in enumerate(items))
-    low = [x for x in (first, second, third) if x < minimum or (x == minimum and not inclusive)]
-    if low:
-        bound = ">=" if inclusive else ">"
-        raise ValueError(f"{name} must be {bound} {minimum} on every joint, got {value!r}")
-    return first, second, third
+    return validation.vector3(name, value, minimum, math.inf, open_low=not inclusive)

@@ -167,8 +167,11 @@ def vector3(path: str, value: Any, low: float = -math.inf, high: float = math.in
     FieldError
         Naming the entry, ``q0[1]``.
     """
-    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
         entries = [value] * 3
+    elif not isinstance(value, (list, tuple, np.ndarray)):
+        raise FieldError(path, f"must be a number or a list of 3 (one per joint), got "
+                               f"{show(value)}")
     else:
         entries = items(path, value)
         if len(entries) != 3:

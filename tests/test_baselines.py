@@ -323,10 +323,10 @@ def test_nftsmc_reaching_law_by_finite_differences():
 @pytest.mark.parametrize("name, gains, field", [
     ("pid", {"kp": ["1", "2", "3"]}, "PIDGains.kp[0]"),
     ("pid", {"kd": (1.0, 2.0, float("inf"))}, "PIDGains.kd[2]"),
-    ("ctc", {"kp": True}, "CTCGains.kp[0]"),
+    ("ctc", {"kp": True}, "CTCGains.kp must be a number or a list of 3"),
     ("nftsmc", {"k_sw": (1.0, -1.0, 1.0)}, "NFTSMCGains.k_sw"),
     ("aft2ftsmc", {"fuzzy_e_scale": float("inf")}, "AFT2FTSMCGains.fuzzy_e_scale"),
-    ("aft2ftsmc", {"alpha": "3"}, "AFT2FTSMCGains.alpha[0]"),
+    ("aft2ftsmc", {"alpha": "3"}, "AFT2FTSMCGains.alpha must be a number or a list of 3"),
     ("aft2ftsmc", {"m1": 3.0}, "AFT2FTSMCGains.m1"),
     ("pid_smc", {"dt": 0.0}, "dt"),
 ])

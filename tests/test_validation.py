@@ -113,7 +113,7 @@ BAD_DICTS = [
     (changed(("duration",), 10 ** 400), r"duration must be a finite number"),
     (changed(("name",), 3), r"name must be a string"),
     (changed(("q0",), ["1", "2", "3"]), r"q0\[0\] must be a real number"),
-    (changed(("q0",), "abc"), r"q0 must be a list"),
+    (changed(("q0",), "abc"), r"q0 must be a number or a list of 3 \(one per joint\)"),
     (changed(("torque_limit",), [400.0, 400.0]), r"torque_limit must have 3 entries"),
     (changed(("torque_limit",), float("inf")), r"torque_limit\[0\] must be a finite number"),
     (changed(("payload", "masses", 1), 1e9), r"payload\.masses\[1\] must lie in \[0, 100\] kg"),
