@@ -14,11 +14,12 @@ import numpy as np
 from puma_env import sensors as sensor_models
 from puma_env.compiling import run_in_blocks
 from puma_env.faults import FAULT_KINDS
-from puma_env.kernels import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY, P_DT,
-                              P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE,
-                              P_NOISE, P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
-                              P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL, P_TRAVEL,
-                              P_WEIGHTS, S_SIZE, begin_step, finish_step, reset_rows, step_rows)
+from puma_env.kernels import (begin_step, finish_step, reset_rows, step_rows)
+from puma_env.layout import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY, P_DT,
+                            P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
+                            P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
+                            P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
+                            P_TRAVEL, P_WEIGHTS, S_SIZE)
 from puma_env.scenario import Scenario
 from puma_env.sensors import SENSOR_FAULT_KINDS
 from puma_env.typing import BoolArray, FloatArray
@@ -116,8 +117,8 @@ class ArmBatch:
         p[P_NUM_SENSOR_FAULTS] = len(sensor_faults)
         p[P_NOISE], p[P_NOISE + 1] = scenario.sensor_noise.q_std, scenario.sensor_noise.qd_std
         p[P_NOISE_KEY] = noise_key
-        p[P_IDEAL_SENSORS] = float(not (sensor_faults.size or delay or scenario.sensor_noise.enabled
-                                        or cutoff is not None
+        p[P_IDEAL_SENSORS] = float(not (sensor_faults.size or delay or cutoff is not None
+                                        or scenario.sensor_noise.enabled
                                         or any(scenario.encoder_resolution)))
 
     def copy_arm(self, source: int) -> None:

@@ -32,7 +32,7 @@ from puma_env.typing import FloatArray
 
 __all__ = ["AKB_GRAVITY", "AKB_INERTIA", "AKB_MOTOR_INERTIA", "LINK_A2", "LINK_A3", "LINK_D2",
            "LINK_D3", "LINK_D4", "STANDARD_GRAVITY", "AKB1986Model", "ArmModel",
-           "akb_acceleration", "akb_inverse_dynamics", "arm_skeleton", "make_model"]
+           "akb_acceleration", "akb_inverse_dynamics", "make_model"]
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the paper's g = [0, 0, 9.81] (eq. 2)
 
@@ -417,17 +417,6 @@ class AKB1986Model:
         _, vz, _, _ = _wrist_terms(s2, c2, s23, c23)
         arm = g1 * s2 - g2 * c23 - g3 * c2 + g4 * s23 - g5 * c23
         return arm + np.asarray(payload_mass, dtype=np.float64) * STANDARD_GRAVITY * vz
-
-
-def arm_skeleton(q: ArrayLike) -> FloatArray:
-    """Base, shoulder, elbow and wrist-centre positions (m), shape (..., 4, 3), for drawing."""
-    q = _as_joint_array(q, "q")
-    s1, c1, s2, c2, s3, c3, s23, c23 = _trig(q)
-    shoulder = _stack((-LINK_D2 * s1, LINK_D2 * c1, 0.0), q.shape[:-1], (3,))
-    ex, ey, ez = LINK_A2 * c2, LINK_D2 + LINK_D3, -LINK_A2 * s2  # elbow before the base yaw
-    elbow = _stack((c1 * ex - s1 * ey, s1 * ex + c1 * ey, ez), q.shape[:-1], (3,))
-    wrist = AKB1986Model().wrist_position(q)
-    return np.stack([np.zeros_like(shoulder), shoulder, elbow, wrist], axis=-2)
 
 
 def make_model(name: str = "akb1986") -> ArmModel:

@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from puma_env import batch, kernels, scenarios, validation
+from puma_env import batch, kernels, layout, scenarios, validation
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
@@ -262,7 +262,7 @@ class PumaFaultyEnv(gym.Env):
         Either raises before changing anything (:meth:`batch.ArmBatch.load` checks before it
         writes) or starts the episode.
         """
-        out = np.zeros((1, kernels.OUT_SIZE))
+        out = np.zeros((1, layout.OUT_SIZE))
         self._arms.load(0, scenario, noise_key)
         self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
@@ -312,7 +312,7 @@ class PumaFaultyEnv(gym.Env):
             raise ValueError(f"action must have shape (3,) (joint torques in N m), got {command.shape}")
         if not all(map(math.isfinite, command.tolist())):
             raise ValueError(f"action must be finite, got {command.tolist()} (NaN or inf torque)")
-        out = np.empty((1, kernels.OUT_SIZE))
+        out = np.empty((1, layout.OUT_SIZE))
         if self._compiled:  # the whole step in one compiled call
             self._arms.step(command.reshape(1, 3), out)
         else:  # the same step, integrated by this env's model and integrator
@@ -321,8 +321,8 @@ class PumaFaultyEnv(gym.Env):
         obs, info = self._read(row)
         if self.render_mode == "human":
             self.render()
-        return (obs, float(row[kernels.OUT_REWARD]), info["diverged"],
-                bool(row[kernels.OUT_TRUNCATED]), info)
+        return (obs, float(row[layout.OUT_REWARD]), info["diverged"],
+                bool(row[layout.OUT_TRUNCATED]), info)
 
     # --- helpers ----------------------------------------------------------------------------
     def _advance(self, t: float, x: FloatArray, delivered: FloatArray) -> FloatArray:
@@ -338,11 +338,11 @@ class PumaFaultyEnv(gym.Env):
         arrays are views of ``row``. State-like entries are at ``time`` (after the step);
         torque entries describe the step just taken, which started at ``step_start_time``.
         """
-        obs = row[kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
-        info: dict[str, Any] = {key: row[col] for key, col in kernels.INFO_COLUMNS.items()}
+        obs = row[layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE]
+        info: dict[str, Any] = {key: row[col] for key, col in layout.INFO_COLUMNS.items()}
         for key in ("time", "step_start_time", "payload_mass"):
             info[key] = float(info[key])
-        info["diverged"] = bool(row[kernels.OUT_TERMINATED])
+        info["diverged"] = bool(row[layout.OUT_TERMINATED])
         return obs, info
 
     def render(self) -> NDArray[np.uint8] | None:

@@ -50,11 +50,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from puma_env import batch, kernels
+from puma_env import batch
 from puma_env.compiling import jit
 from puma_env.disturbances import Disturbance
 from puma_env.dynamics import make_model
 from puma_env.faults import LockInPlace, fault_is_active, faulty_torque
+from puma_env.kernels import (DIVERGENCE_LIMITS, akb_acceleration, cycloid, deliver,
+                             disturbance_torque, payload_mass)
+from puma_env.layout import (OUT_DELIVERED, OUT_SIZE, P_DT, P_LIMIT, P_NUM_FAULTS, P_NUM_KNOTS,
+                            P_NUM_SINES, P_NUM_STEPS, P_Q0, P_TRAVEL, P_T_FINAL)
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import Scenario
 from puma_env.typing import FloatArray
@@ -285,22 +289,22 @@ def _pinned_acceleration(j, t, qj, vj, torque, params, knots, sines):
     v = np.empty(3)
     a = np.empty(3)
     for k in range(3):
-        q[k], v[k], a[k] = kernels.cycloid(params[0, kernels.P_Q0 + k], params[0, kernels.P_TRAVEL + k],
-                                   params[0, kernels.P_T_FINAL], t)
+        q[k], v[k], a[k] = cycloid(params[0, P_Q0 + k], params[0, P_TRAVEL + k],
+                                   params[0, P_T_FINAL], t)
     q[j], v[j] = qj, vj
-    d = kernels.disturbance_torque(t, sines, 0, int(params[0, kernels.P_NUM_SINES]))
-    m0 = kernels.payload_mass(t, knots, 0, int(params[0, kernels.P_NUM_KNOTS]))
+    d = disturbance_torque(t, sines, 0, int(params[0, P_NUM_SINES]))
+    m0 = payload_mass(t, knots, 0, int(params[0, P_NUM_KNOTS]))
     tau = np.zeros(3)
     tau[j] = torque + d[j]
-    c = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1], tau[2],
+    c = np.array(akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1], tau[2],
                                   m0))
     f, g = (j + 1) % 3, (j + 2) % 3  # the joints on their reference
     tau[f] += 1.0
-    col_f = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
+    col_f = np.array(akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
                                       tau[2], m0)) - c
     tau[f] -= 1.0
     tau[g] += 1.0
-    col_g = np.array(kernels.akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
+    col_g = np.array(akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1],
                                       tau[2], m0)) - c
     det = col_f[f] * col_g[g] - col_g[f] * col_f[g]
     rf, rg = a[f] - c[f], a[g] - c[g]
@@ -315,8 +319,9 @@ def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
     the torque its reference needs, from the reference at step ``first``, the other joints on
     their reference; then braked with its full torque until it stops.
 
-    Each step, the saturated ``commands[k]`` go through the faults (:func:`puma_env.kernels.deliver`, as
-    the env's step does: a lock-in-place freezes joint j's torque at step ``first``) and joint
+    Each step, the saturated ``commands[k]`` go through the faults
+    (:func:`puma_env.kernels.deliver`, as the env's step does: a lock-in-place freezes joint
+    j's torque at step ``first``) and joint
     j's delivered torque is held over the step (RK4 at dt). From step ``stop`` on, joint j is
     commanded its torque limit against its rate (the fastest stop), until the rate changes
     sign or the episode ends. A state beyond the divergence limits
@@ -331,27 +336,27 @@ def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
     runaway : int
         The step whose end state left the bounds, -1 if none did.
     """
-    dt = params[0, kernels.P_DT]
+    dt = params[0, P_DT]
     h = 0.5 * dt
-    start, travel, t_final = params[0, kernels.P_Q0 + j], params[0, kernels.P_TRAVEL + j], params[0, kernels.P_T_FINAL]
-    qj, vj, _ = kernels.cycloid(start, travel, t_final, first * dt)
-    out = np.zeros((1, kernels.OUT_SIZE))
+    start, travel, t_final = params[0, P_Q0 + j], params[0, P_TRAVEL + j], params[0, P_T_FINAL]
+    qj, vj, _ = cycloid(start, travel, t_final, first * dt)
+    out = np.zeros((1, OUT_SIZE))
     held = np.zeros((1, 3))
     locked = np.zeros((1, 3), dtype=np.bool_)
     first_torque = deviation = released = 0.0
-    for k in range(first, int(params[0, kernels.P_NUM_STEPS])):
+    for k in range(first, int(params[0, P_NUM_STEPS])):
         if k == stop:
             released = vj
         if k >= stop and vj * released <= 0.0:
             break  # stopped
         t = k * dt
         for m in range(3):
-            limit = params[0, kernels.P_LIMIT + m]
-            out[0, kernels.OUT_DELIVERED + m] = min(max(commands[k, m], -limit), limit)
+            limit = params[0, P_LIMIT + m]
+            out[0, OUT_DELIVERED + m] = min(max(commands[k, m], -limit), limit)
         if k >= stop:
-            out[0, kernels.OUT_DELIVERED + j] = -params[0, kernels.P_LIMIT + j] * np.sign(vj)
-        kernels.deliver(out, 0, faults, int(params[0, kernels.P_NUM_FAULTS]), t, held, locked)
-        u = out[0, kernels.OUT_DELIVERED + j]
+            out[0, OUT_DELIVERED + j] = -params[0, P_LIMIT + j] * np.sign(vj)
+        deliver(out, 0, faults, int(params[0, P_NUM_FAULTS]), t, held, locked)
+        u = out[0, OUT_DELIVERED + j]
         if k == first:
             first_torque = u
         a1 = _pinned_acceleration(j, t, qj, vj, u, params, knots, sines)
@@ -362,7 +367,7 @@ def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
                                   knots, sines)
         qj, vj = (qj + dt / 6.0 * (vj + 2.0 * (vj + h * a1) + 2.0 * (vj + h * a2) + vj + dt * a3),
                   vj + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
-        deviation = max(deviation, abs(qj - kernels.cycloid(start, travel, t_final, t + dt)[0]))
-        if not (abs(qj) <= kernels.DIVERGENCE_LIMITS[j] and abs(vj) <= kernels.DIVERGENCE_LIMITS[3 + j]):
+        deviation = max(deviation, abs(qj - cycloid(start, travel, t_final, t + dt)[0]))
+        if not (abs(qj) <= DIVERGENCE_LIMITS[j] and abs(vj) <= DIVERGENCE_LIMITS[3 + j]):
             return first_torque, deviation, k
     return first_torque, deviation, -1

@@ -6,9 +6,21 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from puma_env.dynamics import ArmModel, arm_skeleton
+from puma_env.dynamics import LINK_A2, LINK_D2, LINK_D3, AKB1986Model, ArmModel
+from puma_env.typing import FloatArray
 
-__all__ = ["ArmRenderer"]
+__all__ = ["ArmRenderer", "arm_skeleton"]
+
+
+def arm_skeleton(q: np.ndarray) -> FloatArray:
+    """Base, shoulder, elbow and wrist-centre positions (m), shape (4, 3), for drawing."""
+    q1, q2 = float(q[0]), float(q[1])
+    s1, c1, s2, c2 = np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2)
+    shoulder = np.array([-LINK_D2 * s1, LINK_D2 * c1, 0.0])
+    ex, ey, ez = LINK_A2 * c2, LINK_D2 + LINK_D3, -LINK_A2 * s2  # elbow before the base yaw
+    elbow = np.array([c1 * ex - s1 * ey, s1 * ex + c1 * ey, ez])
+    wrist = AKB1986Model().wrist_position(np.asarray(q, dtype=np.float64))
+    return np.stack([np.zeros(3), shoulder, elbow, wrist])
 
 
 class ArmRenderer:

@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from puma_env import batch, kernels, scenarios, validation
+from puma_env import batch, kernels, layout, scenarios, validation
 from puma_env.env import (RewardWeights, apply_overrides, observation_space, require_torque_limit,
                           reward_weights_from)
 from puma_env.observation import OBS_SIZE
@@ -149,9 +149,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         arms = self._arms
         arms.load(0, first)
         arms.copy_arm(0)
-        out = np.zeros((n, kernels.OUT_SIZE))
+        out = np.zeros((n, layout.OUT_SIZE))
         arms.reset(np.ones(n, dtype=bool), out)
-        self._obs = out[:, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE].copy()
+        self._obs = out[:, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
         self._last_out = out
 
     # --- scenarios --------------------------------------------------------------------------
@@ -246,7 +246,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         if "scenario" in options:
             chosen = self._per_env(options["scenario"])
             self._sources = [new if m else old for new, old, m in zip(chosen, sources, mask)]
-        out = np.zeros((n, kernels.OUT_SIZE))
+        out = np.zeros((n, layout.OUT_SIZE))
         indices = np.flatnonzero(mask)
         try:
             self._begin(indices, [seeds[i] for i in indices], out, mask)
@@ -255,7 +255,7 @@ class PumaFaultyVectorEnv(VectorEnv):
             raise
         self._ended[mask] = False
         self._obs = self._obs.copy()  # the caller may hold the last one
-        self._obs[mask] = out[mask, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE]
+        self._obs[mask] = out[mask, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE]
         self._last_out = np.where(mask[:, None], out, self._last_out)
         return self._obs, self._info(out, mask)
 
@@ -276,20 +276,20 @@ class PumaFaultyVectorEnv(VectorEnv):
             if bad.size:
                 raise ValueError(f"actions must be finite; envs {bad.tolist()} got NaN or inf "
                                  "torques")
-        out = np.empty((n, kernels.OUT_SIZE))
+        out = np.empty((n, layout.OUT_SIZE))
         self._arms.step(commands, out, active, threads=self.threads)
         if frozen is not None and frozen.any():  # ended arms stay as they ended
             out[frozen] = self._last_out[frozen]
-            out[frozen, kernels.OUT_REWARD] = 0.0
+            out[frozen, layout.OUT_REWARD] = 0.0
         if resetting is not None and resetting.any():
             indices = np.flatnonzero(resetting)
             self._begin(indices, [None] * len(indices), out, resetting)
-        terminated = out[:, kernels.OUT_TERMINATED] != 0.0
-        truncated = out[:, kernels.OUT_TRUNCATED] != 0.0
+        terminated = out[:, layout.OUT_TERMINATED] != 0.0
+        truncated = out[:, layout.OUT_TRUNCATED] != 0.0
         if self.max_episode_steps is not None:
             truncated |= self._arms.steps >= self.max_episode_steps
         ended = terminated | truncated
-        rewards = out[:, kernels.OUT_REWARD].copy()
+        rewards = out[:, layout.OUT_REWARD].copy()
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             info = self._reset_same_step(out, ended, terminated) if ended.any() else self._info(
                 out, np.ones(n, dtype=bool))
@@ -297,7 +297,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         else:
             info = self._info(out, np.ones(n, dtype=bool))
             self._ended = ended
-        self._obs = out[:, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE].copy()
+        self._obs = out[:, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
         self._last_out = out
         return self._obs, rewards, terminated, truncated, info
 
@@ -307,7 +307,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         last = np.where(ended[:, None], out, 0.0)
         final_obs = np.full(self.num_envs, None, dtype=object)
         for i in np.flatnonzero(ended):
-            final_obs[i] = out[i, kernels.OUT_OBS:kernels.OUT_OBS + OBS_SIZE].copy()
+            final_obs[i] = out[i, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
         indices = np.flatnonzero(ended)
         self._begin(indices, [None] * len(indices), out, ended)
         info = self._info(out, np.ones(self.num_envs, dtype=bool))
@@ -320,16 +320,16 @@ class PumaFaultyVectorEnv(VectorEnv):
               diverged: NDArray[np.bool_] | None = None) -> dict[str, Any]:
         """The info dict of arrays, each key with its mask ``_key``, from the output rows."""
         info: dict[str, Any] = {}
-        for key, col in kernels.INFO_COLUMNS.items():
+        for key, col in layout.INFO_COLUMNS.items():
             info[key], info["_" + key] = out[:, col], mask
-        info["diverged"] = (out[:, kernels.OUT_TERMINATED] != 0.0) if diverged is None else diverged
+        info["diverged"] = (out[:, layout.OUT_TERMINATED] != 0.0) if diverged is None else diverged
         info["_diverged"] = mask
         return info
 
     @property
     def time(self) -> FloatArray:
         """Simulated time of each arm's episode (s)."""
-        return self._arms.steps * self._arms.params[:, kernels.P_DT]
+        return self._arms.steps * self._arms.params[:, layout.P_DT]
 
     def __repr__(self) -> str:
         return f"PumaFaultyVectorEnv(num_envs={self.num_envs})"

@@ -19,7 +19,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import puma_env
-from puma_env import batch, dynamics, kernels, scenarios, split_observation
+from puma_env import batch, dynamics, kernels, layout, scenarios, split_observation
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
 from puma_env.actuator import ActuatorDynamics
 from puma_env.sensors import (SensorBias, SensorDrift, SensorDropout, SensorNoise,
@@ -85,7 +85,7 @@ def _tables(scenario):
     arms = batch.ArmBatch(1, np.ones(15), (1.0, 1.0, 1.0))
     arms.load(0, scenario)
     p = arms.params[0]
-    return arms.knots, arms.sines, int(p[kernels.P_NUM_KNOTS]), int(p[kernels.P_NUM_SINES])
+    return arms.knots, arms.sines, int(p[layout.P_NUM_KNOTS]), int(p[layout.P_NUM_SINES])
 
 
 @pytest.mark.parametrize("scenario", [scenarios.paper(), scenarios.nominal(),

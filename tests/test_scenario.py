@@ -8,7 +8,7 @@ import pytest
 
 from puma_env import Scenario, scenarios
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
-from puma_env import batch, kernels
+from puma_env import batch, kernels, layout
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
                              fault_from_dict)
 from puma_env.sensors import SensorNoise
@@ -59,10 +59,10 @@ class Actuators:
         self.arms = batch.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
         self.arms.load(0, Scenario(faults=tuple(faults), duration=10.0))
         self.count = len(faults)
-        self.out = np.zeros((1, kernels.OUT_SIZE))
+        self.out = np.zeros((1, layout.OUT_SIZE))
 
     def __call__(self, t, u):
-        delivered = slice(kernels.OUT_DELIVERED, kernels.OUT_DELIVERED + 3)
+        delivered = slice(layout.OUT_DELIVERED, layout.OUT_DELIVERED + 3)
         self.out[0, delivered] = u
         kernels.deliver(self.out, 0, self.arms.faults, self.count, t, self.arms.held,
                         self.arms.locked)
