@@ -1,14 +1,14 @@
 """Reference (eq. 48), faults (eq. 5), payload, disturbances and the Scenario dataclass."""
 
+import hashlib
 import json
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from puma_env import Scenario, scenarios
+from puma_env import Scenario, batch, kernels, layout, scenarios
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
-from puma_env import batch, kernels, layout
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
                              fault_from_dict)
 from puma_env.sensors import SensorNoise
@@ -310,3 +310,44 @@ def test_randomized_locks_always_release_inside_the_episode():
 def test_randomized_refuses_an_unknown_fault_kind():
     with pytest.raises(ValueError, match="unknown fault kind"):
         scenarios.randomized(np.random.default_rng(0), fault_kinds=("bias", "explode"))
+
+
+# --- the sensor and drive options of the sampler ----------------------------------------------
+
+#: Fields a scenario had before the sensor and drive options existed.
+PRE_OPTION_FIELDS = ("name", "q0", "q_final", "t_final", "duration", "dt", "torque_limit",
+                     "faults", "payload", "disturbance", "sensor_noise")
+
+
+def test_randomized_with_the_options_off_draws_what_it_drew_before_them():
+    """The digest of 40 draws, taken with the sampler of the commit before the options
+    (5d11ece): with every option off no number is drawn for them, so a seed's scenarios (the
+    Monte Carlo tables, the tuning sets) are unchanged."""
+    digest = hashlib.sha256()
+    for k in range(40):
+        data = scenarios.randomized(np.random.default_rng(k), vary_motion=bool(k % 2)).to_dict()
+        digest.update(json.dumps({key: data[key] for key in PRE_OPTION_FIELDS},
+                                 sort_keys=True).encode())
+    assert digest.hexdigest() == "570bca7b63613f963cea072e4480b8afe5327618a3f89698c81a7dcf2c8b73e4"
+
+
+def test_randomized_sensor_and_drive_options_stay_in_their_ranges():
+    kinds = ("stuck", "dropout")
+    counts = set()
+    for seed in range(120):
+        s = scenarios.randomized(
+            np.random.default_rng(seed), max_faults=0, max_sensor_faults=2,
+            sensor_fault_kinds=kinds, actuator_time_constant=(0.002, 0.01),
+            actuator_rate_limit=(1e4, 5e4), measurement_delay_steps=(1, 3),
+            encoder_resolution=1e-4, velocity_filter_hz=100.0)
+        counts.add(len(s.sensor_faults))
+        assert {f.kind for f in s.sensor_faults} <= set(kinds)
+        # a stuck reading always releases, inside the episode
+        assert all(f.end is not None and f.onset + 0.1 <= f.end < s.duration
+                   for f in s.sensor_faults if f.kind == "stuck")
+        assert all(0.05 <= f.probability <= 0.5 for f in s.sensor_faults if f.kind == "dropout")
+        assert all(0.002 <= t <= 0.01 for t in s.actuator.time_constant)
+        assert all(1e4 <= r <= 5e4 for r in s.actuator.rate_limit)
+        assert 1 <= s.measurement_delay_steps <= 3
+        assert s.encoder_resolution == (1e-4,) * 3 and s.velocity_filter_hz == 100.0
+    assert counts == {0, 1, 2}
