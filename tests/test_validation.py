@@ -352,7 +352,12 @@ def test_a_fault_subclass_of_the_users_own_is_refused_at_the_door():
 
 BASES = [PAPER, scenarios.nominal().to_dict()] + [
     scenarios.randomized(np.random.default_rng(seed), vary_motion=True).to_dict()
-    for seed in range(6)]
+    for seed in range(6)] + [  # with every sensor and drive field set
+    scenarios.randomized(np.random.default_rng(seed), max_sensor_faults=3,
+                         actuator_time_constant=(0.002, 0.01), actuator_rate_limit=(1e4, 5e4),
+                         measurement_delay_steps=(0, 3), encoder_resolution=1e-4,
+                         velocity_filter_hz=100.0).to_dict()
+    for seed in range(3)]
 GARBAGE = st.one_of(
     st.none(), st.booleans(), st.just(np.bool_(True)), st.text(max_size=3),
     st.complex_numbers(max_magnitude=1e3), st.floats(), st.floats(-10.0, 10.0),
