@@ -5,7 +5,7 @@ rest, :mod:`evaluate.metrics`), ``run_batch`` runs many episodes of one controll
 on the vector env with the metrics accumulated online (:mod:`evaluate.rollout`), ``run_tasks``
 runs a study's episodes in such batches (in parallel processes if asked),
 :mod:`evaluate.montecarlo` draws Monte Carlo studies and summarises them (with the confidence
-intervals and paired tests of :mod:`evaluate.stats`),
+intervals of :mod:`evaluate.bootstrap` and the paired tests of :mod:`evaluate.stats`),
 :mod:`evaluate.tables` and :mod:`evaluate.figures` present the results, :mod:`evaluate.paper`
 holds the paper's Table 1 and what differs from it, and
 :mod:`evaluate.cli` is ``puma-eval``. See ``docs/evaluation.md``.

@@ -11,7 +11,7 @@ gain set) and scores each row in three steps (``docs/leaderboard.md``, "The scor
    whatever its number of episodes.
 
 Lower is better. The 95 % interval of the score is a BCa bootstrap over episodes, stratified by
-family and paired across the rows (:func:`evaluate.stats.stratified_bootstrap_ci` of the
+family and paired across the rows (:func:`evaluate.bootstrap.stratified_bootstrap_ci` of the
 family-balanced mean log cost, whose exponential is the score). The rows are ranked by score;
 each is compared with the best by a Wilcoxon signed-rank test on the per-episode log costs
 (the ratio of the two costs in each episode), Holm-corrected over the rows and protected by a

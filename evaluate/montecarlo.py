@@ -26,17 +26,18 @@ has no value.
 
 Statistics
 ----------
-With more than one episode every cell also gets (:mod:`evaluate.stats`): the interquartile mean
-and a bootstrap confidence interval of the mean (BCa, over the same completed episodes as the
-mean; the episodes are resampled jointly for the whole table, so every controller, metric and
-joint sees the same resampled scenarios), and the paired tests of its column: Friedman across
-the controllers, and a Wilcoxon signed-rank test of each controller against the column's best
-(rank 1; the first in row order if several tie), Holm-corrected over the controllers. For the
-tests an episode a controller did not complete is worse than any completed one and ties with
-the other non-completed ones, as in the ranking. A difference is *significant* when its
-Holm-adjusted p-value is below ``alpha`` and, with three controllers or more, the Friedman test
-rejects at ``alpha`` too (:func:`evaluate.stats.compare_to_best`). What cannot be computed is
-None with a note saying why.
+With more than one episode every cell also gets (:mod:`evaluate.bootstrap` and
+:mod:`evaluate.stats`): the interquartile mean and a bootstrap confidence interval of the mean
+(BCa, over the same completed episodes as the mean; the episodes are resampled jointly for the
+whole table, so every controller, metric and joint sees the same resampled scenarios), and the
+paired tests of its column: Friedman across the controllers, and a Wilcoxon signed-rank test of
+each controller against the column's best (rank 1; the first in row order if several tie),
+Holm-corrected over the controllers. For the tests an episode a controller did not complete is
+worse than any completed one and ties with the other non-completed ones, as in the ranking. A
+difference is *significant* when its Holm-adjusted p-value is below ``alpha`` and, with three
+controllers or more, the Friedman test rejects at ``alpha`` too
+(:func:`evaluate.stats.compare_to_best`). What cannot be computed is None with a note saying
+why.
 """
 
 from __future__ import annotations
