@@ -35,8 +35,8 @@ __all__ = ["EpisodeResult", "EpisodeTask", "TrajectoryRecorder", "episode_metric
            "run_episode", "run_task"]
 
 _INFO_STATE = ("q", "qd", "tracking_error", "payload_mass")
-_INFO_STEP = ("torque_command", "torque_applied", "torque_delivered", "fault_torque",
-              "disturbance")
+_INFO_STEP = ("torque_command", "torque_applied", "torque_actuator", "torque_delivered",
+              "fault_torque", "disturbance")
 
 
 # --- running an episode ---------------------------------------------------------------------

@@ -9,9 +9,10 @@ Alignment convention
 Sample ``k`` is time ``t_k = time[k]``. *State* arrays (``time``, ``q``, ``qd``, the measured
 ``q_measured`` and ``qd_measured``, ``q_ref``, ``qd_ref``, ``qdd_ref``, ``tracking_error``,
 ``payload_mass``) have ``T + 1`` rows, the state at ``t_0 = 0`` (the reset) to ``t_T``.
-*Step* arrays (``torque_command``, ``torque_applied``, ``torque_delivered``, ``fault_torque``,
-``disturbance``, ``reward``) have ``T`` rows: row ``k`` is what acted over ``[t_k, t_{k+1})``,
-the torque the policy computed from the observation at ``t_k``, and the reward of that step.
+*Step* arrays (``torque_command``, ``torque_applied``, ``torque_actuator``,
+``torque_delivered``, ``fault_torque``, ``disturbance``, ``reward``) have ``T`` rows: row ``k``
+is what acted over ``[t_k, t_{k+1})``, the torque the policy computed from the observation at
+``t_k``, and the reward of that step.
 They are one row shorter because nothing acts after the last sample; where a signal is needed
 on the state grid (the ISV and chattering metrics, the CSV file, the plots) the last step row is
 held over the final sample, :meth:`Trajectory.held`.
@@ -52,6 +53,7 @@ STATE_SERIES: dict[str, str] = {
 STEP_SERIES: dict[str, str] = {
     "torque_command": "N m",
     "torque_applied": "N m",
+    "torque_actuator": "N m",
     "torque_delivered": "N m",
     "fault_torque": "N m",
     "disturbance": "N m",
@@ -59,6 +61,15 @@ STEP_SERIES: dict[str, str] = {
 }
 #: The series with one value per sample (the others have one per joint).
 SCALAR_SERIES = ("time", "payload_mass", "reward")
+#: Series added after files were first written, and what they were then: the drives' torque
+#: is the applied one on the ideal drives that were all there was.
+_ADDED_LATER = {"torque_actuator": "torque_applied"}
+
+
+def _older_files(series: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    """``series`` with the series a file written before :data:`_ADDED_LATER` lacks."""
+    return {**{new: series[old] for new, old in _ADDED_LATER.items() if new not in series},
+            **series}
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,10 +94,13 @@ class Trajectory:
         The policy's command (N m).
     torque_applied : ndarray, shape (T, 3)
         The command after saturation (N m), what ISV integrates.
+    torque_actuator : ndarray, shape (T, 3)
+        The drives' torque before the faults (N m): ``torque_applied`` through the scenario's
+        lag and rate limit (equal to it with ideal drives, the default).
     torque_delivered : ndarray, shape (T, 3)
         What the (faulty) actuators delivered (N m).
     fault_torque : ndarray, shape (T, 3)
-        ``torque_delivered - torque_applied`` (N m).
+        ``torque_delivered - torque_actuator`` (N m), U_0 of eq. (5).
     disturbance : ndarray, shape (T, 3)
         External torque at the start of each step (N m).
     reward : ndarray, shape (T,)
@@ -121,6 +135,7 @@ class Trajectory:
     payload_mass: FloatArray
     torque_command: FloatArray
     torque_applied: FloatArray
+    torque_actuator: FloatArray
     torque_delivered: FloatArray
     fault_torque: FloatArray
     disturbance: FloatArray
@@ -212,9 +227,10 @@ class Trajectory:
         """Read a trajectory written by :meth:`save`, arrays and metadata exactly."""
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["metadata"]))
-            arrays = {name: data[name] for name in (*STATE_SERIES, *STEP_SERIES)}
+            arrays = {name: data[name] for name in (*STATE_SERIES, *STEP_SERIES)
+                      if name in data.files or name not in _ADDED_LATER}
         meta["fault_onsets"] = tuple(meta["fault_onsets"])
-        return cls(**arrays, **meta)
+        return cls(**_older_files(arrays), **meta)
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike[str]) -> Trajectory:
@@ -231,10 +247,12 @@ class Trajectory:
                           dtype=float).reshape(len(body), len(header))
         series: dict[str, FloatArray] = {}
         for name, headers in _csv_layout():
+            if name in _ADDED_LATER and headers[0] not in header:
+                continue
             columns = [header.index(h) for h in headers]
             x = values[:, columns[0]] if name in SCALAR_SERIES else values[:, columns]
             series[name] = x[:-1] if name in STEP_SERIES else x
-        return cls(**series, controller="")
+        return cls(**_older_files(series), controller="")
 
 
 def _csv_layout() -> list[tuple[str, list[str]]]:

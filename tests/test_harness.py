@@ -25,6 +25,7 @@ from evaluate.metrics import METRICS, EpisodeMetrics
 from evaluate.runner import run_tasks
 from evaluate.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
 from puma_env import PumaFaultyEnv, make_model, scenarios, split_observation
+from puma_env.actuator import ActuatorDynamics
 from puma_env.faults import BiasFault
 from puma_env.sensors import SensorNoise
 
@@ -182,6 +183,31 @@ def test_csv_round_trip_and_headers_with_units(tmp_path):
     assert isinstance(read, Trajectory) and read.controller == ""
     for name in (*STATE_SERIES, *STEP_SERIES):
         np.testing.assert_array_equal(getattr(read, name), getattr(tr, name), err_msg=name)
+
+
+def test_the_drives_torque_is_recorded_and_files_from_before_it_still_load(tmp_path):
+    lagged = scenarios.paper().truncated(0.05).replace(actuator=ActuatorDynamics(5e-3))
+    tr = run_episode(PumaFaultyEnv(scenario=lagged), PD(), seed=0)
+    gain, lag = 1.0 - math.exp(-1e-3 / 5e-3), np.zeros(3)  # the lag, from zero torque
+    for k in range(tr.num_steps):
+        lag = lag + gain * (tr.torque_applied[k] - lag)
+        np.testing.assert_allclose(tr.torque_actuator[k], lag, rtol=1e-12, atol=1e-9)
+    assert not np.allclose(tr.torque_actuator, tr.torque_applied)
+    # a file written before the drives existed has no torque_actuator: it was torque_applied
+    tr.save(tmp_path / "new.npz")
+    with np.load(tmp_path / "new.npz") as data:
+        old = {name: data[name] for name in data.files if name != "torque_actuator"}
+    np.savez_compressed(tmp_path / "old.npz", **old)
+    read = Trajectory.load(tmp_path / "old.npz")
+    np.testing.assert_array_equal(read.torque_actuator, tr.torque_applied)
+    tr.to_csv(tmp_path / "new.csv")
+    with open(tmp_path / "new.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    keep = [i for i, h in enumerate(rows[0]) if not h.startswith("torque_actuator")]
+    with open(tmp_path / "old.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([[row[i] for i in keep] for row in rows])
+    np.testing.assert_array_equal(Trajectory.from_csv(tmp_path / "old.csv").torque_actuator,
+                                  tr.torque_applied)
 
 
 # --- diverged and failing runs ------------------------------------------------------------------
