@@ -59,13 +59,26 @@ SOURCE_DIGEST = _source_digest()
 
 def jit(func: Callable | None = None, **options: Any) -> Callable:
     """``numba.njit`` with the on-disk cache keyed on :data:`SOURCE_DIGEST`; without numba the
-    function itself. Use as ``@jit`` or ``@jit(nogil=True)``."""
+    function itself. Use as ``@jit`` or ``@jit(nogil=True)``.
+
+    What is compiled is a copy of ``func`` named with the digest: ``func`` itself (a law of
+    another module, say) keeps its name, so it still pickles and documents as itself.
+    """
     if func is None:
         return lambda f: jit(f, **options)
     if numba is None:
         return func
-    func.__qualname__ = f"{func.__qualname__}_{SOURCE_DIGEST}"
-    return numba.njit(cache=True, error_model="numpy", **options)(func)
+    return numba.njit(cache=True, error_model="numpy", **options)(_named_copy(func,
+                                                                             func.__globals__))
+
+
+def _named_copy(func: Callable, namespace: dict[str, Any]) -> Callable:
+    """``func`` re-bound to ``namespace``, its qualified name carrying :data:`SOURCE_DIGEST`."""
+    copy = types.FunctionType(func.__code__, namespace, func.__name__, func.__defaults__,
+                              func.__closure__)
+    copy.__qualname__ = f"{func.__qualname__}_{SOURCE_DIGEST}"
+    copy.__doc__ = func.__doc__
+    return copy
 
 
 def jit_kernel(func: Callable) -> Callable:
@@ -85,11 +98,8 @@ def compile_functions(module: types.ModuleType, names: tuple[str, ...]) -> dict[
         return {name: getattr(module, name) for name in names}
     namespace = dict(vars(module))
     for name in names:
-        func = getattr(module, name)
-        clone = types.FunctionType(func.__code__, namespace, func.__name__, func.__defaults__,
-                                   func.__closure__)
-        clone.__qualname__ = func.__qualname__
-        namespace[name] = jit(clone)
+        namespace[name] = numba.njit(cache=True, error_model="numpy")(
+            _named_copy(getattr(module, name), namespace))
     return {name: namespace[name] for name in names}
 
 

@@ -14,14 +14,14 @@ scalar loops so numba fuses it into one pass over the arms:
    numpy path integrates here with any model and integrator instead;
 3. :func:`finish_step`: the divergence check, the measurement (:func:`measure`), the
    reference at the new time, the reward and the observation, written into one output row per
-   arm (layout ``OUT_*`` below).
+   arm.
 
 So the env's two backends differ only in step 2, and the compiled and numpy paths share every
 other line. The kernels read scenarios as arrays with a leading batch axis
-(:class:`puma_env.batch.ArmBatch`): a float parameter row per arm (layout ``P_*``), padded
-tables of payload knots, disturbance components, actuator and sensor faults with their counts
-in the parameter row, and the per-arm memory of actuators, sensors (layout ``S_*``) and the
-delay line.
+(:class:`puma_env.batch.ArmBatch`): a float parameter row per arm, padded tables of payload
+knots, disturbance components, actuator and sensor faults with their counts in the parameter
+row, and the per-arm memory of actuators, sensors and the delay line; the row layouts
+(``P_*``, ``S_*``, ``OUT_*``) are in :mod:`puma_env.layout`.
 """
 
 from __future__ import annotations
@@ -47,8 +47,9 @@ from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.sensors import STUCK
 
 __all__ = ["DIVERGENCE_LIMITS", "MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "PARALLEL_MIN_ROWS",
-           "akb_acceleration", "akb_inverse_dynamics", "begin_step", "cycloid", "deliver", "disturbance_torque", "finish_step", "jit_kernel", "measure",
-           "payload_mass", "reset_rows", "rk4_arm", "run_in_blocks", "step_rows"]
+           "akb_acceleration", "akb_inverse_dynamics", "begin_step", "cycloid", "deliver",
+           "disturbance_torque", "finish_step", "jit_kernel", "measure", "payload_mass",
+           "reset_rows", "rk4_arm", "run_in_blocks", "step_rows"]
 
 _DYNAMICS = compile_functions(dynamics, (
     "_akb_mass", "_akb_velocity_coefficients", "_akb_velocity_torque", "_akb_gravity",

@@ -408,3 +408,20 @@ def test_without_numba_the_same_code_runs_in_plain_python_with_the_same_results(
         obs, *_ = envs.step(pd_policy(obs))
         vector.append(obs)
     np.testing.assert_allclose(plain["vector"], vector, rtol=TOL, atol=TOL)
+
+
+def test_compiling_leaves_the_laws_themselves_as_they_are():
+    """The kernels compile copies named with the sources' digest: the laws of the other
+    modules keep their names, so they pickle (process pools) and document as themselves."""
+    import pickle
+
+    from puma_env import actuator, faults, reference, sensors
+
+    for law in (faults.faulty_torque, faults.fault_is_active, reference.cycloid,
+                actuator.actuator_output, sensors.sensor_reading, sensors.quantize,
+                dynamics.akb_acceleration):
+        assert law.__qualname__ == law.__name__
+        assert pickle.loads(pickle.dumps(law)) is law
+    if kernels.NUMBA_AVAILABLE:
+        from puma_env.compiling import SOURCE_DIGEST
+        assert kernels.cycloid.py_func.__qualname__ == f"cycloid_{SOURCE_DIGEST}"
