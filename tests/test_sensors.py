@@ -243,3 +243,19 @@ def test_every_option_on_the_compiled_step_equals_the_numpy_path():
     for key in ("torque_actuator", "torque_delivered", "q_measured", "qd_measured"):
         np.testing.assert_allclose([i[key] for i in runs[0][3]], [i[key] for i in runs[1][3]],
                                    rtol=0, atol=1e-9, err_msg=key)
+
+
+def test_the_json_example_of_docs_faults_md_loads_and_runs():
+    import json
+    import re
+    from pathlib import Path
+
+    from puma_env import Scenario
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "faults.md").read_text()
+    scenario = Scenario.from_dict(json.loads(re.search(r"```json\n(.*?)```", text, re.S)[1]))
+    assert scenario.sensor_faults and scenario.actuator.enabled
+    env = PumaFaultyEnv(scenario=scenario)
+    env.reset(seed=0)
+    obs, _, terminated, _, _ = env.step(np.zeros(3))
+    assert np.all(np.isfinite(obs)) and not terminated
