@@ -35,7 +35,7 @@ from puma_env import sensors as sensor_models
 from puma_env.compiling import (MIN_BLOCK_ROWS, NUMBA_AVAILABLE, PARALLEL_MIN_ROWS,
                                 compile_functions, jit, jit_kernel, run_in_blocks)
 from puma_env.faults import LOCK_IN_PLACE
-from puma_env.layout import (INFO_COLUMNS, OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVERED,
+from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVERED,
                              OUT_DISTURBANCE, OUT_ERROR, OUT_FAULT, OUT_OBS, OUT_PAYLOAD,
                              OUT_READING, OUT_REWARD, OUT_SIZE, OUT_STEP_START, OUT_TERMINATED,
                              OUT_TIME, OUT_TRUNCATED, OUT_X, P_DELAY, P_DT, P_FILTER_GAIN,
