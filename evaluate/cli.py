@@ -279,6 +279,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         print("puma-eval: interrupted", file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130
+    except StudyInterrupted as stop:  # while compiling, before the study and its --out began
+        print("puma-eval: interrupted before the study started", file=sys.stderr)
+        return 128 + stop.signal_number
     finally:
         signal.signal(signal.SIGTERM, previous)
 

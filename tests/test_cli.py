@@ -359,3 +359,21 @@ def test_import_option_reports_a_broken_module(capsys):
     with pytest.raises(SystemExit):
         cli.main(["--import", "no_such_module_here"])
     assert "--import no_such_module_here: ModuleNotFoundError" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("signum, status", [(2, 130), (15, 143)])
+def test_an_interrupt_while_compiling_exits_with_its_status_and_no_traceback(
+        capsys, monkeypatch, tmp_path, signum, status):
+    """SIGINT or SIGTERM during the compile probe (before the study and its --out begin):
+    the exit status of the signal and a one-line message, as at any other moment."""
+    from evaluate.runner import StudyInterrupted
+
+    def interrupted(*args, **kwargs):
+        raise StudyInterrupted(signum, [None])
+
+    monkeypatch.setattr(cli, "_compile_kernels", interrupted)
+    for argv in (["--duration", "0.1", "--out", str(tmp_path / "table")],
+                 ["--suite", "ftc-v1", "--duration", "0.05", "--controllers", "pid"]):
+        assert cli.main(argv) == status
+        assert capsys.readouterr().err.strip() == "puma-eval: interrupted before the study started"
+    assert not (tmp_path / "table").exists()
