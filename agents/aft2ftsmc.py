@@ -54,11 +54,11 @@ from agents.fuzzy import FuzzyBasis, FuzzyBasisConfig, TypeReduction
 from agents.gains import Gains, Tunable
 from agents.policies import DEFAULT_DT
 from agents.registry import register
-from agents.validation import per_joint, real_number
 from puma_env.dynamics import ArmModel
-from puma_env.kernels import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
+from puma_env.jit import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.observation import split_observation
 from puma_env.typing import FloatArray, Vector3
+from puma_env.validation import real, vector3
 
 __all__ = ["AFT1FTSMC", "AFT1FTSMCGains", "AFT2FTSMC", "AFT2FTSMCGains", "aft2ftsmc_rows"]
 
@@ -138,8 +138,8 @@ fuzzy_type_reduction
 
     def __post_init__(self) -> None:
         for name in _PER_JOINT_GAINS:  # stored as 3 floats; a scalar applies to every joint
-            self._set(name, per_joint(f"AFT2FTSMCGains.{name}", getattr(self, name),
-                                      inclusive=name in _NONNEGATIVE_GAINS))
+            self._set(name, vector3(f"AFT2FTSMCGains.{name}", getattr(self, name), 0.0,
+                                    open_low=name not in _NONNEGATIVE_GAINS))
         for name in ("m1", "n1", "fuzzy_n_sets"):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
@@ -148,7 +148,7 @@ fuzzy_type_reduction
             raise ValueError(f"need 0 < m1 < n1, got m1={self.m1}, n1={self.n1}")
         for name in ("fuzzy_sigma_lower", "fuzzy_sigma_upper", "fuzzy_e_scale",
                      "fuzzy_de_scale"):
-            self._set(name, real_number(f"AFT2FTSMCGains.{name}", getattr(self, name)))
+            self._set(name, real(f"AFT2FTSMCGains.{name}", getattr(self, name)))
         self.fuzzy_config()  # validates the fuzzy settings
 
     def fuzzy_config(self) -> FuzzyBasisConfig:

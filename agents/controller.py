@@ -3,7 +3,7 @@
 The classical laws are written once, as *elementwise* functions of one joint's error, error
 rate, reference acceleration, state entries and gains (see :class:`Controller`): numpy
 evaluates them on arrays of shape ``(N, 3)`` (the reference path and the fallback), and
-:mod:`agents.compiled` compiles the very same functions with numba into one loop over arms and
+:mod:`agents.law_kernels` compiles the very same functions with numba into one loop over arms and
 joints (the default). Model-based controllers get a *nominal* model (the closed-form AKB model,
 no payload, no fault knowledge).
 """
@@ -19,11 +19,11 @@ from numpy.typing import ArrayLike
 
 from agents.gains import Gains
 from agents.policies import DEFAULT_DT, BatchedPolicy
-from agents.validation import real_number
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
-from puma_env.kernels import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS, run_in_blocks
+from puma_env.jit import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS, run_in_blocks
 from puma_env.observation import split_observation
 from puma_env.typing import BoolArray, FloatArray
+from puma_env.validation import real
 
 __all__ = ["BACKENDS", "Controller", "Law", "sig", "threads_for"]
 
@@ -43,7 +43,7 @@ class Controller(BatchedPolicy):
     values for the next step) and gains ``gains[k]`` (the rows of :meth:`gain_table`). It uses
     only arithmetic and numpy ufuncs, so the same function runs on arrays of shape (N, 3) (numpy:
     ``state[k]`` and ``gains[k]`` are then arrays over arms and joints) and on scalars
-    (compiled by :mod:`agents.compiled`). A model-based law (``model_based = True``) returns a
+    (compiled by :mod:`agents.law_kernels`). A model-based law (``model_based = True``) returns a
     joint acceleration, which the nominal model turns into torque,
     ``model.inverse_dynamics(q, q', acceleration)``; the others return the torque.
 
@@ -77,7 +77,7 @@ class Controller(BatchedPolicy):
     #: State entries per joint (integrators, adaptive parameters).
     state_size: int = 0
     #: Fewest arms per thread of the compiled law: a law costs 10-500 ns per arm, so only
-    #: large batches gain from threads (:func:`puma_env.kernels.run_in_blocks`).
+    #: large batches gain from threads (:func:`puma_env.jit.run_in_blocks`).
     block_rows: ClassVar[int] = 2048
 
     def __init__(self, gains: Gains | dict[str, Any] | None = None, dt: float = DEFAULT_DT,
@@ -89,7 +89,7 @@ class Controller(BatchedPolicy):
         if not isinstance(self.gains, self.gains_class):
             raise ValueError(f"{type(self).__name__} needs {self.gains_class.__name__}, "
                              f"got {type(self.gains).__name__}")
-        dt = real_number("dt", dt)
+        dt = real("dt", dt)
         if dt <= 0.0:
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         self.dt = dt
@@ -118,7 +118,7 @@ class Controller(BatchedPolicy):
                              f"'akb1986' nominal model ({type(self).__name__})")
         if backend == "numpy" or not compilable:
             return None
-        from agents.compiled import law_kernel
+        from agents.law_kernels import law_kernel
 
         return law_kernel(law, self.model_based)
 

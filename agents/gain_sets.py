@@ -7,7 +7,7 @@ set the study's seed, budget, objective, scenario sets and package version under
 ``"study"``). The shipped sets live in ``agents/gains/``: ``tuned`` (the equal-budget study
 of ``puma-tune`` on noise-free scenarios) and ``tuned-noisy`` (the same study with encoder
 noise), see ``docs/tuning.md``. Every place that builds a controller takes a set by name or by
-path: ``agents.make("pid", gains="tuned")``, ``puma-eval --gains tuned`` or
+path: ``agents.registry.make("pid", gains="tuned")``, ``puma-eval --gains tuned`` or
 ``--gains my_gains.json``.
 
 Examples

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar, TypeVar
 
-from agents.validation import per_joint
+from puma_env.validation import vector3
 
 __all__ = ["Gains", "PositiveJointGains", "Tunable"]
 
@@ -54,7 +54,7 @@ class Gains:
     Per-joint gains are tuples of three floats. A subclass declares which gains a tuner may
     move, and how, in :attr:`search_space`; :meth:`search_parameters` lists the resulting
     multipliers and :meth:`from_multipliers` builds the gains at a point of that space
-    (``evaluate.tuning`` drives both).
+    (``evaluate.studies.tuning`` drives both).
     """
 
     #: Gain name -> :class:`Tunable`; the gains left out keep their defaults when tuned.
@@ -145,6 +145,6 @@ class PositiveJointGains(Gains):
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            self._set(f.name, per_joint(f"{type(self).__name__}.{f.name}",
-                                        getattr(self, f.name)))
+            self._set(f.name, vector3(f"{type(self).__name__}.{f.name}", getattr(self, f.name),
+                                      0.0, open_low=True))
 

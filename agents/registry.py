@@ -149,10 +149,10 @@ def make(name: str, *, dt: float = DEFAULT_DT, model: ArmModel | None = None,
     --------
     >>> import numpy as np
     >>> import agents
-    >>> ctc = agents.make("ctc", kp=(400.0, 400.0, 400.0))
-    >>> agents.make("pid", num_arms=8).act(np.zeros((8, 15))).shape
+    >>> ctc = agents.registry.make("ctc", kp=(400.0, 400.0, 400.0))
+    >>> agents.registry.make("pid", num_arms=8).act(np.zeros((8, 15))).shape
     (8, 3)
-    >>> agents.make("pid", gains="tuned").gains.kp != agents.make("pid").gains.kp
+    >>> agents.registry.make("pid", gains="tuned").gains.kp != agents.registry.make("pid").gains.kp
     True
     """
     if name not in _REGISTRY:

@@ -26,13 +26,14 @@ import numpy as np
 import puma_env  # noqa: F401  (registers PumaFaulty-v0)
 from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics
+from puma_env.scenario import Scenario
 from puma_env.sensors import (PUMA560_ENCODER_RESOLUTION, SensorBias, SensorDrift, SensorDropout,
                               SensorNoise, StuckSensor)
 
 SIZES = (1024, 4096)
 
 
-def every_option() -> puma_env.Scenario:
+def every_option() -> Scenario:
     """The paper scenario with every measurement and drive option on."""
     return scenarios.paper().replace(
         name="paper-every-option", encoder_resolution=PUMA560_ENCODER_RESOLUTION,
@@ -44,7 +45,7 @@ def every_option() -> puma_env.Scenario:
                        SensorDropout(2, 1.0, None, "q", 0.2, seed=3)))
 
 
-def single_rate(scenario: puma_env.Scenario, steps: int) -> float:
+def single_rate(scenario: Scenario, steps: int) -> float:
     """Steps/s of one ``gym.make`` env under a zero action (reset untimed)."""
     env = gym.make("PumaFaulty-v0", scenario=scenario)
     action = np.zeros(3, dtype=np.float32)
@@ -56,7 +57,7 @@ def single_rate(scenario: puma_env.Scenario, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def vector_rate(scenario: puma_env.Scenario, num_envs: int, calls: int) -> float:
+def vector_rate(scenario: Scenario, num_envs: int, calls: int) -> float:
     """Env steps/s of the native vector env with ``num_envs`` arms."""
     envs = gym.make_vec("PumaFaulty-v0", num_envs=num_envs, scenario=scenario)
     actions = np.zeros((num_envs, 3), dtype=np.float32)

@@ -37,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 import puma_env  # noqa: F401  (registers PumaFaulty-v0)
-from puma_env import kernels
+from puma_env.jit import NUMBA_AVAILABLE
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -98,12 +98,13 @@ def vector_env_rate(num_envs: int, env_steps: int, trials: int, mode: str) -> fl
 
 def act_costs(number: int, repeat: int) -> dict[str, float]:
     """Median seconds per ``act()`` of each controller, from benchmarks/bench_act.py."""
-    import agents
     import bench_act
+
+    import agents
 
     obs = bench_act.benchmark_observation()
     return {name: bench_act.time_act(name, obs, number, repeat)[0]
-            for name in agents.available() if name not in bench_act.SKIP}
+            for name in agents.registry.available() if name not in bench_act.SKIP}
 
 
 def wall_time(args: list[str]) -> float:
@@ -132,7 +133,7 @@ def machine() -> list[str]:
             versions.append(f"{name} {__import__(name).__version__}")
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     return [f"- CPU: {cpu}, `nproc` = {os.cpu_count()}",
-            f"- {', '.join(versions)}; compiled kernels: {kernels.NUMBA_AVAILABLE}",
+            f"- {', '.join(versions)}; compiled kernels: {NUMBA_AVAILABLE}",
             f"- load average (1/5/15 min) at the start: {load}"]
 
 
@@ -196,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += [f"| {name} | {cost * 1e6:.1f} |" for name, cost in costs.items()]
 
     # 4. puma-eval
-    evaluation = importlib.util.find_spec("evaluate.cli") is not None
+    evaluation = importlib.util.find_spec("evaluate.cli.puma_eval") is not None
     if evaluation:
         table = statistics.median(wall_time(["--quiet"]) for _ in range(3 if not args.quick
                                                                          else 1))
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"{table:.2f} |",
                   f"| Monte Carlo, `--episodes {episodes} --workers 2` | {study:.1f} |"]
     else:
-        lines += ["", "## `puma-eval` wall time", "", "not available (no evaluate.cli)"]
+        lines += ["", "## `puma-eval` wall time", "", "not available (no evaluate.cli.puma_eval)"]
 
     # targets
     lines += ["", "## Targets", ""]

@@ -4,7 +4,7 @@ A round of ``puma-tune`` is B trials of each of the five classical controllers, 
 training episodes plus the nominal one. This times one such round (the trials drawn at random
 from the search spaces, episodes cut to ``--duration`` seconds to keep the benchmark short):
 
-1. one batched run of every trial of every controller (what ``evaluate.tuning.optimize`` does);
+1. one batched run of every trial of every controller (what ``evaluate.studies.tuning.study.optimize`` does);
 2. one batched run per trial (the K + 1 episodes of one gain set on the vector env);
 3. the per-episode path (``run_tasks(batched=False)``, one env per episode), on the first
    ``--reference-trials`` trials of each controller, scaled to the round.
@@ -24,7 +24,9 @@ import time
 import numpy as np
 
 from agents.registry import gains_class_of
-from evaluate import tuning
+from evaluate.cli.puma_tune import DEFAULT_CONTROLLERS
+from evaluate.studies.tuning.objective import scenario_sets, score_candidates
+from evaluate.studies.tuning.space import search_space
 
 
 def main() -> None:
@@ -34,28 +36,28 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--reference-trials", type=int, default=1)
     args = parser.parse_args()
-    sets = tuning.scenario_sets(0, args.train_episodes, 1, 1, duration=args.duration)
+    sets = scenario_sets(0, args.train_episodes, 1, 1, duration=args.duration)
     rng = np.random.default_rng(0)
     candidates = []
-    for controller in tuning.DEFAULT_CONTROLLERS:
+    for controller in DEFAULT_CONTROLLERS:
         for _ in range(args.batch_trials):
             point = {name: float(np.exp(rng.uniform(np.log(t.low), np.log(t.high))))
                      if t.log else float(rng.uniform(t.low, t.high))
-                     for name, t in tuning.search_space(controller).items()}
+                     for name, t in search_space(controller).items()}
             candidates.append((controller,
                                gains_class_of(controller).from_multipliers(point).to_dict()))
-    tuning.score_candidates(candidates[::args.batch_trials], sets.train[:1])  # compile, warm
+    score_candidates(candidates[::args.batch_trials], sets.train[:1])  # compile, warm
 
     start = time.perf_counter()
-    together, _ = tuning.score_candidates(candidates, sets.train, sets.nominal)
+    together, _ = score_candidates(candidates, sets.train, sets.nominal)
     one_batch = time.perf_counter() - start
     start = time.perf_counter()
-    apart = [tuning.score_candidates([c], sets.train, sets.nominal)[0][0] for c in candidates]
+    apart = [score_candidates([c], sets.train, sets.nominal)[0][0] for c in candidates]
     per_trial = time.perf_counter() - start
     reference = [c for k, c in enumerate(candidates)
                  if k % args.batch_trials < args.reference_trials]
     start = time.perf_counter()
-    single, _ = tuning.score_candidates(reference, sets.train, sets.nominal, batched=False)
+    single, _ = score_candidates(reference, sets.train, sets.nominal, batched=False)
     per_episode = (time.perf_counter() - start) * len(candidates) / len(reference)
     assert [s.objective for s in together] == [s.objective for s in apart]
     by_key = {id(c): s for c, s in zip(candidates, together)}

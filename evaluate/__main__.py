@@ -1,6 +1,6 @@
 """``python -m evaluate``: the same as ``puma-eval``."""
 
-from evaluate.cli import main
+from evaluate.cli.puma_eval import main
 
 __all__: list[str] = []  # run as a script only
 

@@ -12,14 +12,14 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from puma_env import sensors as sensor_models
-from puma_env.compiling import run_in_blocks
 from puma_env.faults import FAULT_KINDS
-from puma_env.kernels import (begin_step, finish_step, reset_rows, step_rows)
+from puma_env.jit import run_in_blocks
+from puma_env.kernels import begin_step, finish_step, reset_rows, step_rows
 from puma_env.layout import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY, P_DT,
-                            P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
-                            P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
-                            P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
-                            P_TRAVEL, P_WEIGHTS, S_SIZE)
+                             P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
+                             P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
+                             P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
+                             P_TRAVEL, P_WEIGHTS, S_SIZE)
 from puma_env.scenario import Scenario
 from puma_env.sensors import SENSOR_FAULT_KINDS
 from puma_env.typing import BoolArray, FloatArray

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from puma_env import validation
-from puma_env.validation import MAX_TORQUE
 from puma_env.typing import FloatArray
+from puma_env.validation import MAX_TORQUE
 
 __all__ = ["MAX_ANGULAR_FREQUENCY", "Disturbance", "SinusoidalTorque", "paper_disturbance"]
 

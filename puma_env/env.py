@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from puma_env import batch, kernels, layout, scenarios, validation
+from puma_env import batch, jit, layout, scenarios, validation
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
@@ -100,11 +100,11 @@ def resolve_backend(backend: str, model: ArmModel, integrator: str) -> bool:
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     compilable = type(model) is AKB1986Model and integrator == "rk4"
-    if backend == "numba" and not kernels.NUMBA_AVAILABLE:
+    if backend == "numba" and not jit.NUMBA_AVAILABLE:
         raise ValueError("backend='numba' needs numba: pip install numba (a dependency of puma-faulty)")
     if backend == "numba" and not compilable:
         raise ValueError("backend='numba' compiles only model='akb1986' with integrator='rk4'")
-    return backend != "numpy" and compilable and kernels.NUMBA_AVAILABLE
+    return backend != "numpy" and compilable and jit.NUMBA_AVAILABLE
 
 
 class PumaFaultyEnv(gym.Env):
@@ -130,7 +130,7 @@ class PumaFaultyEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(low, high, (15,), float64)``; :func:`puma_env.split_observation` splits it.
+    ``Box(low, high, (15,), float64)``; :func:`puma_env.observation.split_observation` splits it.
 
     | Num   | Observation                          | Min     | Max    | Unit    |
     |-------|--------------------------------------|---------|--------|---------|

@@ -51,14 +51,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from puma_env import batch
-from puma_env.compiling import jit
 from puma_env.disturbances import Disturbance
 from puma_env.dynamics import make_model
 from puma_env.faults import LockInPlace, fault_is_active, faulty_torque
+from puma_env.jit import jit
 from puma_env.kernels import (DIVERGENCE_LIMITS, akb_acceleration, cycloid, deliver,
-                             disturbance_torque, payload_mass)
+                              disturbance_torque, payload_mass)
 from puma_env.layout import (OUT_DELIVERED, OUT_SIZE, P_DT, P_LIMIT, P_NUM_FAULTS, P_NUM_KNOTS,
-                            P_NUM_SINES, P_NUM_STEPS, P_Q0, P_TRAVEL, P_T_FINAL)
+                             P_NUM_SINES, P_NUM_STEPS, P_Q0, P_T_FINAL, P_TRAVEL)
 from puma_env.reference import CycloidalReference
 from puma_env.scenario import Scenario
 from puma_env.typing import FloatArray

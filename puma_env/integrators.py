@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
+
 from puma_env.typing import FloatArray
 
 __all__ = ["INTEGRATORS", "Derivative", "rk4_step", "solve_ivp_step"]

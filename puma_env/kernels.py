@@ -3,7 +3,7 @@
 The laws are not written here. The closed-form AKB dynamics are the elementwise functions of
 :mod:`puma_env.dynamics`, the actuator laws those of :mod:`puma_env.actuator` and
 :mod:`puma_env.faults` (eq. 5), the measurement chain that of :mod:`puma_env.sensors`, the
-reference eq. (48) of :mod:`puma_env.reference`; :mod:`puma_env.compiling` compiles those same
+reference eq. (48) of :mod:`puma_env.reference`; :mod:`puma_env.jit` compiles those same
 functions. What this module adds is the glue of one control step of arm ``i``, written as
 scalar loops so numba fuses it into one pass over the arms:
 
@@ -32,24 +32,22 @@ from puma_env import actuator as actuator_models
 from puma_env import dynamics, reference
 from puma_env import faults as fault_models
 from puma_env import sensors as sensor_models
-from puma_env.compiling import (MIN_BLOCK_ROWS, NUMBA_AVAILABLE, PARALLEL_MIN_ROWS,
-                                compile_functions, jit, jit_kernel, run_in_blocks)
 from puma_env.faults import LOCK_IN_PLACE
+from puma_env.jit import compile_functions, jit
 from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVERED,
                              OUT_DISTURBANCE, OUT_ERROR, OUT_FAULT, OUT_OBS, OUT_PAYLOAD,
                              OUT_READING, OUT_REWARD, OUT_SIZE, OUT_STEP_START, OUT_TERMINATED,
                              OUT_TIME, OUT_TRUNCATED, OUT_X, P_DELAY, P_DT, P_FILTER_GAIN,
                              P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE, P_NOISE_KEY,
                              P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
-                             P_NUM_STEPS, P_Q0, P_RESOLUTION, P_TRAVEL, P_T_FINAL, P_WEIGHTS,
+                             P_NUM_STEPS, P_Q0, P_RESOLUTION, P_T_FINAL, P_TRAVEL, P_WEIGHTS,
                              S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK)
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.sensors import STUCK
 
-__all__ = ["DIVERGENCE_LIMITS", "MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "PARALLEL_MIN_ROWS",
-           "akb_acceleration", "akb_inverse_dynamics", "begin_step", "cycloid", "deliver",
-           "disturbance_torque", "finish_step", "jit_kernel", "measure", "payload_mass",
-           "reset_rows", "rk4_arm", "run_in_blocks", "step_rows"]
+__all__ = ["DIVERGENCE_LIMITS", "akb_acceleration", "akb_inverse_dynamics", "begin_step",
+           "cycloid", "deliver", "disturbance_torque", "finish_step", "measure", "payload_mass",
+           "reset_rows", "rk4_arm", "step_rows"]
 
 _DYNAMICS = compile_functions(dynamics, (
     "_akb_mass", "_akb_velocity_coefficients", "_akb_velocity_torque", "_akb_gravity",

@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from puma_env.typing import FloatArray
 
 __all__ = ["MAX_JOINT_ANGLE", "MAX_JOINT_RATE", "MAX_REFERENCE_ACCELERATION", "OBS_LAYOUT",

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from puma_env.dynamics import STANDARD_GRAVITY, FloatArray, _as_joint_array
+from puma_env.dynamics import STANDARD_GRAVITY, _as_joint_array
+from puma_env.typing import FloatArray
 
 __all__ = ["AKB_LINKS", "GEAR_RATIO", "MOTOR_INERTIA", "WRIST_FRAME", "PinocchioArmModel",
            "build_pinocchio_model"]

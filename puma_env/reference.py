@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from puma_env.typing import FloatArray
 
 __all__ = ["CycloidalReference", "cycloid"]

@@ -17,9 +17,8 @@ from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 from puma_env.sensors import (MAX_DELAY_STEPS, SENSOR_FAULT_KINDS, SensorFault, SensorNoise,
                               sensor_fault_from_dict)
-from puma_env.validation import MAX_TIME, MAX_TORQUE
-
 from puma_env.typing import Vector3
+from puma_env.validation import MAX_TIME, MAX_TORQUE
 
 # Bounds of the scenario's own fields; docs/paper-scenario.md gives the reasons.
 #: Range of the control step dt (s).

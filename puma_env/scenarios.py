@@ -14,17 +14,17 @@ import numpy as np
 
 from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
-from puma_env.feasibility import feasibility
 from puma_env.faults import (ActuatorFault, BiasFault, IncipientBias, LockInPlace,
                              LossOfEffectiveness)
+from puma_env.feasibility import feasibility
 from puma_env.payload import PayloadSchedule
 from puma_env.scenario import DEFAULT_TORQUE_LIMIT, Scenario
 from puma_env.sensors import (SENSOR_FAULT_KINDS, SensorBias, SensorDrift, SensorDropout,
                               SensorFault, StuckSensor)
 
-__all__ = ["DEFAULT_TORQUE_LIMIT", "MAX_DRAWS", "PAPER_DURATION", "PAPER_PAYLOAD", "PAPER_Q0_DEG",
-           "PAPER_Q_FINAL_DEG", "PAPER_T_FINAL", "RANDOMIZED", "ScenarioSpec", "available", "get",
-           "nominal", "paper", "randomized", "resolve"]
+__all__ = ["MAX_DRAWS", "PAPER_DURATION", "PAPER_PAYLOAD", "PAPER_Q0_DEG", "PAPER_Q_FINAL_DEG",
+           "PAPER_T_FINAL", "RANDOMIZED", "ScenarioSpec", "available", "get", "nominal", "paper",
+           "randomized", "resolve"]
 
 #: q(0) of the paper, section 4 (deg), Unimation convention.
 PAPER_Q0_DEG = (-45.0, -130.0, 125.0)

@@ -2,7 +2,7 @@
 
 A suite is a tuple of *families*, each a named list of episodes, an episode being a scenario
 as a JSON-ready dict (:meth:`Scenario.to_dict`) and the seed of ``env.reset``. A controller's
-leaderboard score (``puma-eval --suite NAME``, :mod:`evaluate.leaderboard`) is computed over
+leaderboard score (``puma-eval --suite NAME``, :mod:`evaluate.studies.leaderboard`) is computed over
 every episode of the suite, so two scores on the same suite are comparable whenever and
 wherever they were computed, and the suite must not change once released: its content is
 stored expanded (every fault, payload and disturbance written out, in
@@ -63,7 +63,7 @@ SUITE_DATA = Path(__file__).resolve().parent / "suite_data"
 #: Suites released: frozen for good (``build`` refuses to write them again).
 RELEASED: frozenset[str] = frozenset({"ftc-v1"})
 #: Encoder-level measurement noise of ``paper-noisy`` (rad, rad/s): the values of
-#: ``evaluate.tuning.ENCODER_NOISE`` when ftc-v1 was drawn, written out here since a suite
+#: ``evaluate.studies.tuning.objective.ENCODER_NOISE`` when ftc-v1 was drawn, written out here since a suite
 #: must not follow a later change of that constant (nor depend on the judge's package).
 FTC_V1_ENCODER_NOISE = {"q_std": 3.4e-5, "qd_std": 0.048}
 #: Most redraws of a sampler to meet a family's minimum number of faults.

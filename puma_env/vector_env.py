@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from puma_env import batch, kernels, layout, scenarios, validation
+from puma_env import batch, jit, layout, scenarios, validation
 from puma_env.env import (RewardWeights, apply_overrides, observation_space, require_torque_limit,
                           reward_weights_from)
 from puma_env.observation import OBS_SIZE
@@ -24,7 +24,7 @@ from puma_env.typing import FloatArray
 __all__ = ["PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "PumaFaultyVectorEnv"]
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
-PARALLEL_MIN_ENVS = kernels.PARALLEL_MIN_ROWS
+PARALLEL_MIN_ENVS = jit.PARALLEL_MIN_ROWS
 VECTOR_BACKENDS = ("auto", "numba")
 
 
@@ -32,7 +32,7 @@ class PumaFaultyVectorEnv(VectorEnv):
     """
     ## Description
 
-    ``num_envs`` independent copies of :class:`puma_env.PumaFaultyEnv` stepped together: one
+    ``num_envs`` independent copies of :class:`puma_env.env.PumaFaultyEnv` stepped together: one
     compiled call integrates every arm (numba, without the GIL, on one thread per core from
     ``PARALLEL_MIN_ENVS`` arms on). Each arm has its own scenario, random generator, episode
     clock and actuator memory; sub-environment ``i`` behaves exactly as a single env would
@@ -118,7 +118,7 @@ class PumaFaultyVectorEnv(VectorEnv):
                              "for others use gymnasium.make_vec(..., vectorization_mode='sync')")
         if backend not in VECTOR_BACKENDS:
             raise ValueError(f"backend must be one of {VECTOR_BACKENDS}, got {backend!r}")
-        if backend == "numba" and not kernels.NUMBA_AVAILABLE:
+        if backend == "numba" and not jit.NUMBA_AVAILABLE:
             raise ValueError("backend='numba' needs numba: pip install numba (a dependency of puma-faulty)")
         if render_mode is not None:
             raise ValueError("the vector env does not render; use the single env to draw an arm")

@@ -19,15 +19,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import agents.base
-from evaluate import cli, cli_args
-from evaluate.figures import EXTRA_COLOURS, FIGURE_FILES, colours
-from evaluate.metrics import METRICS
-from evaluate.trajectory import Trajectory
-from puma_env import scenarios
-from puma_env.faults import BiasFault
 from test_harness import PD, test_policies  # noqa: F401  (test_policies: a fixture)
+
+import agents
+from evaluate.cli import eval_options, puma_eval
+from evaluate.reporting.figures import EXTRA_COLOURS, FIGURE_FILES, colours
+from evaluate.running.trajectory import Trajectory
+from evaluate.scoring.metrics import METRICS
+from puma_env import jit, scenarios
+from puma_env.faults import BiasFault
 
 ALL_TEST_POLICIES = "test-pd,test-unstable,test-raising"
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +45,7 @@ def scenario_file(tmp_path):
 
 
 def run_cli(capsys, *args):
-    assert cli.main([*args, "--quiet"]) == 0
+    assert puma_eval.main([*args, "--quiet"]) == 0
     return capsys.readouterr()
 
 
@@ -92,7 +92,7 @@ def test_same_seed_same_output_bit_for_bit(capsys, test_policies, scenario_file)
 def test_out_writes_tables_trajectories_figures_and_record(capsys, test_policies,
                                                            scenario_file, tmp_path):
     out_dir = tmp_path / "results"
-    assert cli.main(["--scenario", scenario_file, "--controllers", "test-pd,test-unstable",
+    assert puma_eval.main(["--scenario", scenario_file, "--controllers", "test-pd,test-unstable",
                      "--out", str(out_dir), "--compare-paper"]) == 0
     captured = capsys.readouterr()
     printed = captured.out
@@ -168,7 +168,7 @@ CLASSICAL = ["ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc"]
 
 
 def test_default_controllers_are_the_classical_ones_without_the_ablation():
-    assert cli.default_controllers() == CLASSICAL
+    assert eval_options.default_controllers() == CLASSICAL
 
 
 def test_registered_default_controllers_smoke(capsys):
@@ -199,8 +199,8 @@ class Ablated(PD):
 def test_a_users_controller_brings_its_label_colour_and_group(capsys, monkeypatch,
                                                               scenario_file):
     for factory in (Labelled, PD, Ablated):
-        monkeypatch.setitem(agents.base._REGISTRY, factory.name, factory)
-    assert cli.default_controllers() == [*CLASSICAL, "labelled", "test-pd"]  # no ablation
+        monkeypatch.setitem(agents.registry._REGISTRY, factory.name, factory)
+    assert eval_options.default_controllers() == [*CLASSICAL, "labelled", "test-pd"]  # no ablation
     data = json.loads(run_cli(capsys, "--scenario", scenario_file, "--controllers",
                               "labelled,test-pd,ablated", "--format", "json").out)
     assert [c["label"] for c in data["controllers"]] == ["My PD", "test-pd", "ablated"]
@@ -215,7 +215,7 @@ def test_a_missing_sac_model_asked_for_is_a_usage_error_naming_the_model(
     for args in (["--sac-model", str(missing)], ["--quiet", "--sac-model", str(missing)],
                  ["--controllers", "sac,test-pd", "--sac-model", str(missing)]):
         with pytest.raises(SystemExit) as exc:
-            cli.main(["--scenario", scenario_file, "--controllers", "test-pd", *args])
+            puma_eval.main(["--scenario", scenario_file, "--controllers", "test-pd", *args])
         error = capsys.readouterr().err.splitlines()[-1]
         assert exc.value.code == 2 and error == (
             f"puma-eval: error: SAC cannot be evaluated: FileNotFoundError: no SAC model "
@@ -226,8 +226,8 @@ def test_a_shipped_sac_model_that_does_not_load_is_skipped_with_the_reason(
         capsys, monkeypatch, tmp_path):
     broken = tmp_path / "sac_puma.zip"
     broken.write_bytes(b"not a model")
-    monkeypatch.setattr(cli_args, "DEFAULT_MODEL_PATH", broken)
-    assert cli.main(["--duration", "0.05", "--format", "json"]) == 0
+    monkeypatch.setattr(eval_options, "DEFAULT_MODEL_PATH", broken)
+    assert puma_eval.main(["--duration", "0.05", "--format", "json"]) == 0
     captured = capsys.readouterr()
     assert "puma-eval: SAC skipped: FileNotFoundError: no metadata " in captured.err
     assert [c["name"] for c in json.loads(captured.out)["controllers"]] == CLASSICAL
@@ -260,21 +260,21 @@ def test_compare_paper_warns_when_the_run_is_not_the_papers_scenario(capsys, tes
 
 @pytest.mark.parametrize("name", ["paper", "paper-literal"])
 def test_the_papers_scenarios_compare_without_a_warning(name):
-    assert cli._unlike_paper([(scenarios.get(name), 0)], monte_carlo=False) is None
+    assert puma_eval._unlike_paper([(scenarios.get(name), 0)], monte_carlo=False) is None
 
 
 def test_compile_notice_says_one_line_when_numba_compiles_and_nothing_otherwise():
     numba = pytest.importorskip("numba")
-    if not cli.kernels.NUMBA_AVAILABLE:
+    if not jit.NUMBA_AVAILABLE:
         pytest.skip("numba is disabled")
     said = io.StringIO()
-    with cli._compile_notice(said):
+    with puma_eval._compile_notice(said):
         first, second = numba.njit(lambda x: x + 1), numba.njit(lambda x: x * 2)
         assert first(1) == 2 and second(2) == 4
     lines = said.getvalue().splitlines()
     assert lines[0] == "puma-eval: compiling numba kernels (first run only)..."
     assert len(lines) == 2 and re.fullmatch(r"puma-eval: compiled in \d+ s; .*", lines[1])
-    with cli._compile_notice(said := io.StringIO()):
+    with puma_eval._compile_notice(said := io.StringIO()):
         assert first(2) == 3  # compiled already: nothing to say
     assert said.getvalue() == ""
 
@@ -303,7 +303,7 @@ def test_a_first_run_says_numba_is_compiling_and_the_next_does_not(tmp_path):
 ])
 def test_argument_errors(capsys, args, message):
     with pytest.raises(SystemExit) as exc:
-        cli.main(args)
+        puma_eval.main(args)
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
@@ -323,9 +323,11 @@ def test_duration_shortens_the_named_scenario(capsys, test_policies):
 PLUGIN = '''
 import numpy as np
 import agents
-from agents.base import Controller, Gains, register
+from agents.controller import Controller
+from agents.gains import Gains
+from agents.registry import register
 from dataclasses import dataclass
-from puma_env import split_observation
+from puma_env.observation import split_observation
 
 
 @dataclass(frozen=True)
@@ -357,7 +359,7 @@ def test_import_option_registers_a_users_controller_from_a_file(capsys, tmp_path
 
 def test_import_option_reports_a_broken_module(capsys):
     with pytest.raises(SystemExit):
-        cli.main(["--import", "no_such_module_here"])
+        puma_eval.main(["--import", "no_such_module_here"])
     assert "--import no_such_module_here: ModuleNotFoundError" in capsys.readouterr().err
 
 
@@ -366,14 +368,14 @@ def test_an_interrupt_while_compiling_exits_with_its_status_and_no_traceback(
         capsys, monkeypatch, tmp_path, signum, status):
     """SIGINT or SIGTERM during the compile probe (before the study and its --out begin):
     the exit status of the signal and a one-line message, as at any other moment."""
-    from evaluate.runner import StudyInterrupted
+    from evaluate.running.dispatch import StudyInterrupted
 
     def interrupted(*args, **kwargs):
         raise StudyInterrupted(signum, [None])
 
-    monkeypatch.setattr(cli, "_compile_kernels", interrupted)
+    monkeypatch.setattr(puma_eval, "_compile_kernels", interrupted)
     for argv in (["--duration", "0.1", "--out", str(tmp_path / "table")],
                  ["--suite", "ftc-v1", "--duration", "0.05", "--controllers", "pid"]):
-        assert cli.main(argv) == status
+        assert puma_eval.main(argv) == status
         assert capsys.readouterr().err.strip() == "puma-eval: interrupted before the study started"
     assert not (tmp_path / "table").exists()

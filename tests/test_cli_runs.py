@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from evaluate import cli
+from evaluate.cli import puma_eval
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = ["--controllers", "pid,ctc", "--duration", "0.2", "--quiet", "--no-figures"]
@@ -21,7 +21,7 @@ QUICK = ["--controllers", "pid,ctc", "--duration", "0.2", "--quiet", "--no-figur
 
 def _usage_error(capsys, *args: str) -> str:
     with pytest.raises(SystemExit) as stop:
-        cli.main(list(args))
+        puma_eval.main(list(args))
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert err.strip().splitlines()[-1].startswith("puma-eval: error:")
@@ -43,7 +43,7 @@ def test_bad_values_are_one_line_usage_errors(capsys, args, message):
 
 
 def test_more_workers_than_cores_warns(capsys):
-    cli.main(["--controllers", "pid", "--duration", "0.05", "--workers",
+    puma_eval.main(["--controllers", "pid", "--duration", "0.05", "--workers",
               str((os.cpu_count() or 1) + 1)])
     assert "exceeds the" in capsys.readouterr().err
 
@@ -61,14 +61,14 @@ def test_out_is_claimed_before_any_episode_runs(capsys, tmp_path):
         locked.mkdir(mode=0o500)
         assert "is not writable" in _usage_error(capsys, *QUICK, "--out", str(locked))
     out = tmp_path / "run"
-    assert cli.main([*QUICK, "--out", str(out)]) == 0
+    assert puma_eval.main([*QUICK, "--out", str(out)]) == 0
     first = json.loads((out / "table.json").read_text())
     assert "holds another run" in _usage_error(capsys, *QUICK, "--out", str(out))
     assert "different run" in _usage_error(capsys, *QUICK, "--seed", "3", "--out", str(out),
                                            "--resume")
-    assert cli.main([*QUICK, "--seed", "3", "--out", str(out), "--overwrite"]) == 0
+    assert puma_eval.main([*QUICK, "--seed", "3", "--out", str(out), "--overwrite"]) == 0
     assert json.loads((out / "table.json").read_text()) != first
-    assert cli.main([*QUICK, "--overwrite", "--out", str(foreign)]) == 0
+    assert puma_eval.main([*QUICK, "--overwrite", "--out", str(foreign)]) == 0
     assert (foreign / "notes.txt").read_text() == "mine"  # not ours: left alone
     assert not list(out.rglob(".tmp-*"))  # every file renamed into place
 
@@ -114,7 +114,7 @@ def test_dask_local_cluster_gives_the_local_table(capsys):
     pytest.importorskip("distributed")
     args = ["--controllers", "pid,aft2ftsmc", "--episodes", "4", "--duration", "0.3",
             "--format", "json", "--quiet"]
-    cli.main(args)
+    puma_eval.main(args)
     local = json.loads(capsys.readouterr().out)
-    cli.main([*args, "--executor", "dask-local", "--workers", "2"])
+    puma_eval.main([*args, "--executor", "dask-local", "--workers", "2"])
     assert json.loads(capsys.readouterr().out) == local

@@ -10,13 +10,15 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-
-import puma_env
-from puma_env import scenarios, split_observation
-from puma_env.faults import BiasFault
-from puma_env.sensors import SensorNoise
-from puma_env.payload import PayloadSchedule
 from test_dynamics import ENERGY_DRIFT, RK4_ORDER
+
+from puma_env import scenarios
+from puma_env.dynamics import make_model
+from puma_env.env import PumaFaultyEnv
+from puma_env.faults import BiasFault
+from puma_env.observation import split_observation
+from puma_env.payload import PayloadSchedule
+from puma_env.sensors import SensorNoise
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,7 +31,7 @@ def _our_warnings(record):
     return [str(w.message) for w in record if NORMALISED_ACTION_ADVICE not in str(w.message)]
 
 
-def pd_gravity_policy(obs, model=puma_env.make_model()):
+def pd_gravity_policy(obs, model=make_model()):
     p = split_observation(obs)
     return model.gravity(p.q) + 2000.0 * p.error + 100.0 * p.error_rate
 
@@ -71,7 +73,7 @@ def test_sb3_check_env_passes_and_rescaled_env_gives_no_warning():
 
 
 def test_make_both_ways_and_make_vec_steps():
-    assert isinstance(gym.make("puma_env:PumaFaulty-v0").unwrapped, puma_env.PumaFaultyEnv)
+    assert isinstance(gym.make("puma_env:PumaFaulty-v0").unwrapped, PumaFaultyEnv)
     envs = gym.make_vec("PumaFaulty-v0", num_envs=4)
     obs, _ = envs.reset(seed=1)
     assert obs.shape == (4, 15)
@@ -304,13 +306,13 @@ def test_human_render_mode_without_a_window_says_so():
 
 def test_invalid_env_arguments():
     with pytest.raises(ValueError, match="integrator"):
-        puma_env.PumaFaultyEnv(integrator="euler")
+        PumaFaultyEnv(integrator="euler")
     with pytest.raises(ValueError, match="render_mode"):
-        puma_env.PumaFaultyEnv(render_mode="video")
+        PumaFaultyEnv(render_mode="video")
     with pytest.raises(ValueError, match="model"):
-        puma_env.PumaFaultyEnv(model="ur5")
+        PumaFaultyEnv(model="ur5")
     with pytest.raises(ValueError, match="dt"):
-        puma_env.PumaFaultyEnv(dt=-1.0)
+        PumaFaultyEnv(dt=-1.0)
 
 
 def test_split_observation_rejects_wrong_shape():

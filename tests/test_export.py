@@ -1,4 +1,4 @@
-"""MATLAB export: what evaluate.export writes reads back with scipy.io.loadmat, as documented."""
+"""MATLAB export: what evaluate.reporting.matlab writes reads back with scipy.io.loadmat, as documented."""
 
 from __future__ import annotations
 
@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 import scipy.io
-
-from evaluate import export, montecarlo, run_episode
-from evaluate.harness import EpisodeResult, episode_metrics
-from evaluate.trajectory import STATE_SERIES, STEP_SERIES
-from puma_env import PumaFaultyEnv
 from test_harness import PD, SHORT, Unstable
+
+from evaluate.reporting import matlab
+from evaluate.running.episode import EpisodeResult, episode_metrics, run_episode
+from evaluate.running.trajectory import STATE_SERIES, STEP_SERIES
+from evaluate.scoring.summary import summarize
+from puma_env.env import PumaFaultyEnv
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +24,7 @@ def trajectories():
 
 def test_a_trajectory_reads_back_with_its_arrays_units_and_metadata(trajectories, tmp_path):
     tr = trajectories["unstable"]
-    export.save_trajectory(tr, tmp_path / "unstable.mat")
+    matlab.save_trajectory(tr, tmp_path / "unstable.mat")
     mat = scipy.io.loadmat(tmp_path / "unstable.mat", simplify_cells=True)
     for name in (*STATE_SERIES, *STEP_SERIES):
         np.testing.assert_array_equal(mat[name], getattr(tr, name), err_msg=name)
@@ -42,7 +43,7 @@ def test_a_trajectory_reads_back_with_its_arrays_units_and_metadata(trajectories
 def test_missing_values_are_nan_empty_text_and_empty_seed(trajectories, tmp_path):
     tr = trajectories["pd"]
     tr = type(tr)(**{**vars(tr), "seed": None})
-    export.save_trajectory(tr, tmp_path / "pd.mat")
+    matlab.save_trajectory(tr, tmp_path / "pd.mat")
     mat = scipy.io.loadmat(tmp_path / "pd.mat")  # MATLAB's view: everything a matrix
     assert mat["status"][0] == "ok" and np.isnan(mat["divergence_time"][0, 0])
     assert mat["error"].size == 0 and mat["seed"].shape == (0, 0)
@@ -55,9 +56,9 @@ def test_the_table_reads_back_with_the_summaries_values(trajectories, tmp_path):
                for name, tr in trajectories.items()]
     results.append(EpisodeResult(controller="broken", episode=0, status="failed",
                                  metrics=None, end_time=0.0, error="RuntimeError: x"))
-    summaries = montecarlo.summarize(results, ["pd", "unstable", "broken"])
+    summaries = summarize(results, ["pd", "unstable", "broken"])
     context = {"scenario": SHORT.name, "seed": 3, "episodes": 1}
-    export.save_table(summaries, tmp_path / "table.mat", ("iae", "isv"), context)
+    matlab.save_table(summaries, tmp_path / "table.mat", ("iae", "isv"), context)
     mat = scipy.io.loadmat(tmp_path / "table.mat", simplify_cells=True)
     assert list(mat["controllers"]) == ["pd", "unstable", "broken"]
     assert list(mat["labels"]) == ["pd", "unstable", "broken"]  # not registered: their names

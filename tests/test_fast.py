@@ -18,20 +18,22 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-import puma_env
-from puma_env import batch, dynamics, kernels, layout, scenarios, split_observation
-from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
+from puma_env import batch, dynamics, kernels, layout, scenarios
 from puma_env.actuator import ActuatorDynamics
-from puma_env.sensors import (SensorBias, SensorDrift, SensorDropout, SensorNoise,
-                              StuckSensor)
+from puma_env.dynamics import make_model
+from puma_env.env import PumaFaultyEnv
+from puma_env.faults import BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness
 from puma_env.integrators import rk4_step
+from puma_env.jit import NUMBA_AVAILABLE
+from puma_env.observation import split_observation
 from puma_env.payload import PayloadSchedule
 from puma_env.plant import arm_derivative
+from puma_env.sensors import SensorBias, SensorDrift, SensorDropout, SensorNoise, StuckSensor
 from puma_env.vector_env import PumaFaultyVectorEnv
 
 TOL = 1e-12
-MODEL = puma_env.make_model()
-needs_numba = pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba not installed")
+MODEL = make_model()
+needs_numba = pytest.mark.skipif(not NUMBA_AVAILABLE, reason="numba not installed")
 
 
 def pd_policy(obs):
@@ -166,13 +168,13 @@ def test_compiled_env_diverges_on_the_same_step_as_the_numpy_env():
 
 def test_backend_selection_and_errors():
     assert gym.make("PumaFaulty-v0", backend="numpy").unwrapped._compiled is False
-    assert gym.make("PumaFaulty-v0").unwrapped._compiled is kernels.NUMBA_AVAILABLE
+    assert gym.make("PumaFaulty-v0").unwrapped._compiled is NUMBA_AVAILABLE
     assert gym.make("PumaFaulty-v0", integrator="solve_ivp").unwrapped._compiled is False
     with pytest.raises(ValueError, match="backend"):
-        puma_env.PumaFaultyEnv(backend="fortran")
-    if kernels.NUMBA_AVAILABLE:
+        PumaFaultyEnv(backend="fortran")
+    if NUMBA_AVAILABLE:
         with pytest.raises(ValueError, match="rk4"):
-            puma_env.PumaFaultyEnv(backend="numba", integrator="solve_ivp")
+            PumaFaultyEnv(backend="numba", integrator="solve_ivp")
     with pytest.raises(ValueError, match="sync"):
         PumaFaultyVectorEnv(num_envs=2, model="akb-links")
     with pytest.raises(ValueError, match="backend"):
@@ -366,9 +368,9 @@ _NO_NUMBA = textwrap.dedent("""
     sys.modules["numba"] = None  # import numba now fails, as on a machine without it
     import numpy as np, gymnasium as gym
     import puma_env
-    from puma_env import kernels
+    from puma_env.jit import NUMBA_AVAILABLE
     from tests.test_fast import compressed_paper, pd_policy, VECTOR_SCENARIOS
-    assert not kernels.NUMBA_AVAILABLE
+    assert not NUMBA_AVAILABLE
     env = gym.make("PumaFaulty-v0", scenario=compressed_paper())
     assert env.unwrapped._compiled is False
     obs, _ = env.reset(seed=2)
@@ -422,6 +424,6 @@ def test_compiling_leaves_the_laws_themselves_as_they_are():
                 dynamics.akb_acceleration):
         assert law.__qualname__ == law.__name__
         assert pickle.loads(pickle.dumps(law)) is law
-    if kernels.NUMBA_AVAILABLE:
-        from puma_env.compiling import SOURCE_DIGEST
+    if NUMBA_AVAILABLE:
+        from puma_env.jit import SOURCE_DIGEST
         assert kernels.cycloid.py_func.__qualname__ == f"cycloid_{SOURCE_DIGEST}"

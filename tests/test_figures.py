@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.container import BarContainer
-
-from evaluate import figures, montecarlo, run_episode
-from evaluate.harness import EpisodeResult
-from evaluate.metrics import EpisodeMetrics
-from puma_env import PumaFaultyEnv
 from test_harness import PD, SHORT, Unstable
+
+from evaluate.reporting import figures
+from evaluate.running.episode import EpisodeResult, run_episode
+from evaluate.scoring.metrics import EpisodeMetrics
+from evaluate.scoring.summary import summarize
+from puma_env.env import PumaFaultyEnv
 
 #: Every registered controller and a user's one: the longest legends the figures get.
 NAMES = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "sac", "my-own-controller")
@@ -58,7 +59,7 @@ def skewed_study():
     results = [EpisodeResult(controller=name, episode=i, status="ok",
                              metrics=_metrics((v, 1e3 * v, v)), end_time=1.0)
                for name, vs in values.items() for i, v in enumerate(vs)]
-    return results, montecarlo.summarize(results, list(values)), values
+    return results, summarize(results, list(values)), values
 
 
 def _error_bars(ax) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -89,12 +90,12 @@ def test_a_bar_without_an_interval_or_of_a_single_episode_has_no_error_bar(skewe
     results, _, _ = skewed_study
     diverged = [EpisodeResult("sac", i, "diverged" if i else "ok", r.metrics, 1.0)
                 for i, r in enumerate(results[:3])]  # one completed episode: no interval
-    summaries = montecarlo.summarize([*results, *diverged], ["ctc", "pid", "sac"])
+    summaries = summarize([*results, *diverged], ["ctc", "pid", "sac"])
     assert summaries[2].cells["iae"][0].ci_low is None
     bars = [c for c in figures.indices_figure(summaries, ("iae",)).axes[0].containers
             if isinstance(c, BarContainer)]
     assert [container.errorbar is None for container in bars] == [False, False, True]
-    single = montecarlo.summarize(results[:1] + results[3:4], ["ctc", "pid"])
+    single = summarize(results[:1] + results[3:4], ["ctc", "pid"])
     bars = [c for c in figures.indices_figure(single, ("iae",)).axes[0].containers
             if isinstance(c, BarContainer)]
     assert len(bars) == 2 and all(container.errorbar is None for container in bars)

@@ -18,15 +18,21 @@ import numpy as np
 import pytest
 from scipy.integrate import trapezoid
 
-import agents.base
-from evaluate import montecarlo, paper, tables
-from evaluate.harness import EpisodeResult, EpisodeTask, episode_metrics, run_episode, run_task
-from evaluate.metrics import METRICS, EpisodeMetrics
-from evaluate.runner import run_tasks
-from evaluate.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
-from puma_env import PumaFaultyEnv, make_model, scenarios, split_observation
+import agents
+from evaluate.reporting import paper_table, tables
+from evaluate.running.dispatch import run_tasks
+from evaluate.running.episode import (EpisodeResult, EpisodeTask, episode_metrics, run_episode,
+                                      run_task)
+from evaluate.running.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
+from evaluate.scoring.metrics import METRICS, EpisodeMetrics
+from evaluate.scoring.summary import competition_rank, summarize
+from evaluate.studies import montecarlo
+from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics
+from puma_env.dynamics import make_model
+from puma_env.env import PumaFaultyEnv
 from puma_env.faults import BiasFault
+from puma_env.observation import split_observation
 from puma_env.sensors import SensorNoise
 
 ONSET = 0.25  # s
@@ -84,9 +90,9 @@ TEST_POLICIES = {"test-pd": PD, "test-unstable": Unstable, "test-raising": Raisi
 
 @pytest.fixture
 def test_policies(monkeypatch):
-    """Register the test policies with agents.make for one test (worker processes fork it)."""
+    """Register the test policies with agents.registry.make for one test (worker processes fork it)."""
     for name, factory in TEST_POLICIES.items():
-        monkeypatch.setitem(agents.base._REGISTRY, name, factory)
+        monkeypatch.setitem(agents.registry._REGISTRY, name, factory)
     return list(TEST_POLICIES)
 
 
@@ -274,7 +280,7 @@ def test_same_seed_same_results_bit_for_bit_in_one_or_two_processes(test_policie
     two = run_tasks(batch, workers=2)
 
     def table(results):
-        return tables.to_json(montecarlo.summarize(results, ["test-pd", "test-unstable"]),
+        return tables.to_json(summarize(results, ["test-pd", "test-unstable"]),
                               tuple(METRICS))
 
     assert table(one) == table(again) == table(two)
@@ -319,7 +325,7 @@ def test_summarize_means_spreads_ranks_and_counts():
         fake("d", 0, 9.0, "failed"), fake("d", 1, 9.0, "diverged"),
         EpisodeResult("d", 2, "failed", None, 0.0, error="boom"),
     ]
-    rows = {s.controller: s for s in montecarlo.summarize(results, ["a", "b", "c", "d"])}
+    rows = {s.controller: s for s in summarize(results, ["a", "b", "c", "d"])}
     a, b, c, d = rows["a"].cells["iae"], rows["b"].cells["iae"], rows["c"].cells["iae"], \
         rows["d"].cells["iae"]
     assert a[0].mean == pytest.approx(3.0) and a[0].std == pytest.approx(math.sqrt(7.0))
@@ -343,7 +349,7 @@ def test_summarize_means_spreads_ranks_and_counts():
 def test_summarize_single_episode_status_and_controller_without_values():
     results = [fake("a", 0, 1.0), fake("b", 0, 0.1, "diverged"),
                EpisodeResult("c", 0, "failed", None, 0.0, error="KeyError: 'x'")]
-    rows = montecarlo.summarize(results, ["a", "b", "c"])
+    rows = summarize(results, ["a", "b", "c"])
     assert [s.status for s in rows] == ["ok", "diverged at t = 1.000 s",
                                         "failed at t = 0.000 s: KeyError: 'x'"]
     # Completed runs by value, then the others, tied whatever their partial values.
@@ -353,7 +359,7 @@ def test_summarize_single_episode_status_and_controller_without_values():
 
 
 def test_competition_rank_shares_ties():
-    assert montecarlo.competition_rank([(0, 2.0), (0, 1.0), (0, 2.0), (1, 0.0)]) == [2, 1, 2, 4]
+    assert competition_rank([(0, 2.0), (0, 1.0), (0, 2.0), (1, 0.0)]) == [2, 1, 2, 4]
 
 
 # --- table formats ------------------------------------------------------------------------------
@@ -364,7 +370,7 @@ def summaries():
     results = [fake("ctc", 0, 1.0), fake("aft2ftsmc", 0, 0.5), fake("pid_smc", 0, 0.2,
                                                                      "diverged"),
                EpisodeResult("nftsmc", 0, "failed", None, 0.0, error="RuntimeError: a_b")]
-    return montecarlo.summarize(results, ["ctc", "aft2ftsmc", "pid_smc", "nftsmc"])
+    return summarize(results, ["ctc", "aft2ftsmc", "pid_smc", "nftsmc"])
 
 
 def test_markdown_tables_are_well_formed_with_the_best_in_bold(summaries):
@@ -427,7 +433,7 @@ def test_render_rejects_an_unknown_format(summaries):
 
 def test_compare_paper_shows_the_paper_rows_and_the_reasons(summaries):
     text = tables.compare_paper(summaries)
-    for row in paper.TABLE1:
+    for row in paper_table.TABLE1:
         assert f"| paper | {row} |" in text
     assert "| ours | AFT2FTSMC |" in text
     assert "Refs. [38], [51] and [52]" in text and "misprinted" in text

@@ -1,4 +1,4 @@
-"""The leaderboard of a suite (evaluate.leaderboard, puma-eval --suite): the score against
+"""The leaderboard of a suite (evaluate.studies.leaderboard, puma-eval --suite): the score against
 hand-computed numbers, lost episodes, the JSON document against its schema, and the command
 end to end (on a tiny suite and on ftc-v1 cut short)."""
 
@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evaluate import cli, leaderboard, stats
-from evaluate.harness import EpisodeResult
-from evaluate.metrics import METRICS, EpisodeMetrics
-from evaluate.tuning import LOST_ERROR, LOST_MARGIN
+from evaluate.cli import puma_eval
+from evaluate.running.episode import EpisodeResult
+from evaluate.scoring.bootstrap import bootstrap_ci, stratified_bootstrap_ci
+from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
+from evaluate.scoring.metrics import METRICS, EpisodeMetrics
+from evaluate.studies import leaderboard
 from puma_env import scenarios, suites
 from puma_env.faults import BiasFault
 
@@ -149,15 +151,15 @@ def test_the_interval_resamples_within_families():
     varying = rng.lognormal(size=12)
     values = np.log(np.concatenate([[5.0, 0.5], varying]))
     strata = ["p", "q"] + ["r"] * 12
-    (stratified,) = stats.stratified_bootstrap_ci(values, strata, n_resamples=999, seed=1)
-    (plain,) = stats.bootstrap_ci(np.log(varying), n_resamples=999, seed=1)
+    (stratified,) = stratified_bootstrap_ci(values, strata, n_resamples=999, seed=1)
+    (plain,) = bootstrap_ci(np.log(varying), n_resamples=999, seed=1)
     fixed = math.log(5.0) + math.log(0.5)
     assert stratified.low == pytest.approx((fixed + plain.low) / 3, rel=1e-9)
     assert stratified.high == pytest.approx((fixed + plain.high) / 3, rel=1e-9)
     # a family that does not vary resamples to itself: constant rows get a point interval
-    (point,) = stats.stratified_bootstrap_ci([1.0, 1.0, 4.0, 4.0], ["a", "a", "b", "b"])
+    (point,) = stratified_bootstrap_ci([1.0, 1.0, 4.0, 4.0], ["a", "a", "b", "b"])
     assert (point.low, point.high) == (2.5, 2.5)
-    (none,) = stats.stratified_bootstrap_ci([1.0, 2.0], ["a", "b"])
+    (none,) = stratified_bootstrap_ci([1.0, 2.0], ["a", "b"])
     assert none.low is None and "no stratum" in none.note
 
 
@@ -212,7 +214,7 @@ def test_suite_runs_end_to_end_writes_a_valid_leaderboard_and_resumes(tiny_suite
     out = tiny_suite / "out"
     args = ["--suite", "tiny-v1", "--controllers", "pid,ctc", "--gains", "default,tuned",
             "--duration", "0.2", "--quiet", "--out", str(out)]
-    assert cli.main(args) == 0
+    assert puma_eval.main(args) == 0
     printed = capsys.readouterr().out
     board = json.loads((out / "leaderboard.json").read_text())
     assert_valid(board)
@@ -227,18 +229,18 @@ def test_suite_runs_end_to_end_writes_a_valid_leaderboard_and_resumes(tiny_suite
         assert entry["config"]["gains"]
     assert "Not the released suite" in printed and "(1 lost)" in printed
     # --resume: nothing runs again, the same leaderboard
-    assert cli.main([*args, "--resume", "--format", "json"]) == 0
+    assert puma_eval.main([*args, "--resume", "--format", "json"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert [e["score"] for e in again["entries"]] == [e["score"] for e in board["entries"]]
     # another run in the same directory is refused
     with pytest.raises(SystemExit):
-        cli.main(["--suite", "tiny-v1", "--controllers", "pid", "--duration", "0.2",
+        puma_eval.main(["--suite", "tiny-v1", "--controllers", "pid", "--duration", "0.2",
                   "--quiet", "--out", str(out), "--resume"])
     assert "holds a different run" in capsys.readouterr().err
 
 
 def test_ftc_v1_cut_short_through_the_cli(tmp_path, capsys):
-    assert cli.main(["--suite", "ftc-v1", "--controllers", "pid", "--duration", "0.02",
+    assert puma_eval.main(["--suite", "ftc-v1", "--controllers", "pid", "--duration", "0.02",
                      "--quiet", "--out", str(tmp_path)]) == 0
     board = json.loads((tmp_path / "leaderboard.json").read_text())
     assert_valid(board)
@@ -258,13 +260,13 @@ def test_ftc_v1_cut_short_through_the_cli(tmp_path, capsys):
 ])
 def test_suite_refuses_what_does_not_apply(capsys, extra, message):
     with pytest.raises(SystemExit) as stop:
-        cli.main(["--suite", "ftc-v1", *extra])
+        puma_eval.main(["--suite", "ftc-v1", *extra])
     assert stop.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_a_list_of_gain_sets_needs_a_suite(capsys):
     with pytest.raises(SystemExit):
-        cli.main(["--gains", "default,tuned"])
+        puma_eval.main(["--gains", "default,tuned"])
     assert "needs --suite" in capsys.readouterr().err
 
 

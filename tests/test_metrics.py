@@ -18,21 +18,9 @@ import json
 import numpy as np
 import pytest
 
-from evaluate.metrics import (
-    FAULT_METRICS,
-    METRICS,
-    EpisodeMetrics,
-    FaultMetrics,
-    chattering_index,
-    compute_metrics,
-    fault_response,
-    iae,
-    iate,
-    ise,
-    isv,
-    peak_error,
-    rms_error,
-)
+from evaluate.scoring.metrics import FAULT_METRICS, METRICS, EpisodeMetrics, FaultMetrics
+from evaluate.scoring.offline import (chattering_index, compute_metrics, fault_response, iae, iate,
+                                      ise, isv, peak_error, rms_error)
 
 T_END = 10.0  # s
 N = 10_001

@@ -1,4 +1,4 @@
-"""evaluate.paper: the ideal torque's ISV against an independent inverse dynamics, the figure the
+"""evaluate.reporting.paper_table: the ideal torque's ISV against an independent inverse dynamics, the figure the
 README quotes from it, and what the paper's own numbers imply."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.integrate import trapezoid
-
-from evaluate.paper import TABLE1, ideal_isv, implications
-from puma_env import scenarios
 from test_dynamics import C_TOL, G_TOL, M_TOL
+
+from evaluate.reporting.paper_table import TABLE1, ideal_isv, implications
+from puma_env import scenarios
 
 README = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
 

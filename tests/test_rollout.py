@@ -1,8 +1,8 @@
 """The batched judge against the per-episode one: every registered controller, a dozen scenarios.
 
-:func:`evaluate.rollout.run_batch` (vector env, batched controllers, metrics accumulated
-online) and :func:`evaluate.harness.run_task` (one env, one controller, metrics of the recorded
-trajectory by :func:`evaluate.metrics.compute_metrics`) are independent paths to the same
+:func:`evaluate.running.lockstep.run_batch` (vector env, batched controllers, metrics accumulated
+online) and :func:`evaluate.running.episode.run_task` (one env, one controller, metrics of the recorded
+trajectory by :func:`evaluate.scoring.offline.compute_metrics`) are independent paths to the same
 numbers: the test requires every metric to agree to 1e-9 relative and the divergence times to
 agree exactly. A batch of N must give the per-episode numbers of N batches of 1, whatever N and
 whatever the number of threads, bit for bit.
@@ -17,22 +17,23 @@ import numpy as np
 import pytest
 
 import agents
-from evaluate import montecarlo
-from evaluate.harness import EpisodeTask, episode_metrics, run_task
-from evaluate.metrics import EpisodeMetrics
-from evaluate.online import RunningMetrics
-from evaluate.rollout import batches, run_batch
-from evaluate.runner import run_tasks
+from evaluate.running.dispatch import run_tasks
+from evaluate.running.episode import EpisodeTask, episode_metrics, run_task
+from evaluate.running.lockstep import batches, run_batch
+from evaluate.scoring.metrics import EpisodeMetrics
+from evaluate.scoring.online import RunningMetrics
+from evaluate.studies import montecarlo
 from puma_env import scenarios
-from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness)
-from puma_env.sensors import SensorNoise
-from puma_env.kernels import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS
+from puma_env.faults import BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness
+from puma_env.jit import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS
 from puma_env.payload import PayloadSchedule
+from puma_env.scenario import Scenario
+from puma_env.sensors import SensorNoise
 
 REL_TOL = 1e-9
 
 
-def _compressed(duration: float = 1.0, **changes) -> scenarios.Scenario:
+def _compressed(duration: float = 1.0, **changes) -> Scenario:
     """The paper's scenario with every fault kind and the payload drop inside ``duration``."""
     faults = (BiasFault(1, 0.15, None, 150.0), BiasFault(2, 0.15, None, 120.0),
               LockInPlace(3, 0.25, 0.45), LossOfEffectiveness(2, 0.3, 0.6, 0.4),
@@ -42,7 +43,7 @@ def _compressed(duration: float = 1.0, **changes) -> scenarios.Scenario:
     return scenarios.paper().replace(**{**fields, **changes})
 
 
-def _study() -> list[tuple[scenarios.Scenario, int]]:
+def _study() -> list[tuple[Scenario, int]]:
     nominal = scenarios.nominal().replace(duration=1.0, t_final=0.8)
     named = [
         (scenarios.paper().truncated(3.2), 0),  # the paper's bias faults at 2 and 3 s
@@ -61,7 +62,7 @@ def _study() -> list[tuple[scenarios.Scenario, int]]:
 
 
 STUDY = _study()
-CONTROLLERS = agents.available()
+CONTROLLERS = agents.registry.available()
 needs_numba = pytest.mark.skipif(not NUMBA_AVAILABLE, reason="the vector env needs numba")
 
 
@@ -159,7 +160,7 @@ def test_running_metrics_equal_compute_metrics_on_a_recorded_trajectory():
 
 
 def test_recorded_trajectories_and_failures_in_a_batch():
-    class Raising(agents.base.Controller):
+    class Raising(agents.controller.Controller):
         """PID whose 100th command raises."""
 
         name = "test-batch-raising"
@@ -173,14 +174,14 @@ def test_recorded_trajectories_and_failures_in_a_batch():
                 raise RuntimeError("gain table exhausted")
             return super()._act(obs)
 
-    agents.base._REGISTRY[Raising.name] = Raising
+    agents.registry._REGISTRY[Raising.name] = Raising
     try:
         tasks = [EpisodeTask(Raising.name, scenarios.nominal().replace(duration=0.3), seed=0),
                  EpisodeTask("pid", scenarios.nominal().replace(duration=0.3), seed=0,
                              keep_trajectory=True)]
         failed, kept = run_batch(tasks[:1])[0], run_batch(tasks[1:])[0]
     finally:
-        del agents.base._REGISTRY[Raising.name]
+        del agents.registry._REGISTRY[Raising.name]
     assert failed.status == "failed" and failed.error == "RuntimeError: gain table exhausted"
     assert math.isclose(failed.end_time, 0.099) and failed.metrics is not None
     reference = run_task(tasks[1]).trajectory

@@ -17,14 +17,14 @@ import time
 
 import pytest
 
-from evaluate import montecarlo
-from evaluate.harness import EpisodeTask
-from evaluate.runner import read_journal, run_tasks, task_key
+from evaluate.running.dispatch import read_journal, run_tasks, task_key
+from evaluate.running.episode import EpisodeTask
+from evaluate.studies import montecarlo
 
 PLUGIN = textwrap.dedent('''
     import os
     import numpy as np
-    from agents import register
+    from agents.registry import register
     from agents.pid import PID
 
 
@@ -129,8 +129,8 @@ def test_sigint_stops_a_study_fast_and_keeps_the_finished_episodes(plugin, tmp_p
     journal = tmp_path / "episodes.jsonl"
     script = textwrap.dedent(f'''
         import sys
-        from evaluate import montecarlo
-        from evaluate.runner import StudyInterrupted, run_tasks
+        from evaluate.studies import montecarlo
+        from evaluate.running.dispatch import StudyInterrupted, run_tasks
         tasks = montecarlo.tasks(["pid", "ctc"], montecarlo.sample_scenarios(0, 40, duration=2.0))
         try:
             run_tasks(tasks, workers=2, batch_size=2, journal={str(journal)!r})

@@ -16,8 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import agents.base
-import puma_env
+import agents
 from agents.sac import train
 from agents.sac.actor import NumpyActor, actor_path, export_actor
 from agents.sac.config import (FEATURE_CLIP, FEATURE_SCALES, FEATURE_SIZE, INTEGRAL_LIMIT,
@@ -25,8 +24,9 @@ from agents.sac.config import (FEATURE_CLIP, FEATURE_SCALES, FEATURE_SIZE, INTEG
 from agents.sac.plots import plot_learning_curve
 from agents.sac.policy import DEFAULT_MODEL_PATH, read_metadata
 from agents.sac.wrappers import ActionRepeat, ScenarioMix, make_agent_env
-from evaluate import harness
+from evaluate.running import episode
 from puma_env import scenarios
+from puma_env.env import PumaFaultyEnv
 
 RL_MISSING = "the rl extra is not installed (pip install -e '.[rl]')"
 SHORT = 0.5  # s, episode length of the smoke runs: 50 decisions of 10 ms
@@ -74,9 +74,9 @@ def spec(control_dt=0.01, base="ctc"):
 
 def test_import_needs_neither_stable_baselines3_nor_torch():
     code = ("import sys; sys.modules['stable_baselines3'] = None; sys.modules['torch'] = None\n"
-            "import agents, agents.sac, agents.base\n"
-            "assert 'sac' in agents.base.available()\n"
-            "policy = agents.make('sac')  # the shipped model's exported actor\n"
+            "import agents, agents.sac, agents.registry\n"
+            "assert 'sac' in agents.registry.available()\n"
+            "policy = agents.registry.make('sac')  # the shipped model's exported actor\n"
             "assert policy.backend == 'numpy' and policy.act([0.0] * 15).shape == (3,)")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -90,7 +90,7 @@ def test_import_agents_and_the_shipped_model_load_the_policy_only():
             "    return sorted({'stable_baselines3', 'torch', 'agents.sac.train',\n"
             "                   'agents.sac.wrappers', 'agents.sac.plots'} & set(sys.modules))\n"
             "assert 'agents.sac.policy' in sys.modules and not loaded(), loaded()\n"
-            "policy = agents.make('sac')\n"
+            "policy = agents.registry.make('sac')\n"
             "for _ in range(20): policy.act([0.01] * 15)\n"
             "assert policy.backend == 'numpy' and not loaded(), loaded()")
     subprocess.run([sys.executable, "-c", code], check=True)
@@ -99,10 +99,10 @@ def test_import_agents_and_the_shipped_model_load_the_policy_only():
 def test_action_repeat_holds_the_action_sums_rewards_and_stops_at_the_end():
     scenario = scenarios.nominal().replace(duration=0.015)
     torque = np.array([30.0, -20.0, 10.0])
-    reference = puma_env.PumaFaultyEnv(scenario)
+    reference = PumaFaultyEnv(scenario)
     reference.reset(seed=0)
     rewards = [reference.step(torque)[1] for _ in range(15)]
-    env = ActionRepeat(puma_env.PumaFaultyEnv(scenario), 10)
+    env = ActionRepeat(PumaFaultyEnv(scenario), 10)
     env.reset(seed=0)
     _, first, terminated, truncated, _ = env.step(torque)
     assert first == pytest.approx(sum(rewards[:10]), rel=1e-12)
@@ -219,18 +219,18 @@ def test_a_stale_or_missing_export_falls_back_to_torch_or_raises(rl, trained, tm
         shutil.copyfile(out / f"sac_puma{suffix}", tmp_path / f"model{suffix}")
     model_path = tmp_path / "model.zip"
     with pytest.raises(FileNotFoundError, match="export-actor"):
-        agents.base.make("sac", model_path=model_path, backend="numpy")
-    assert agents.base.make("sac", model_path=model_path).backend == "torch"
+        agents.registry.make("sac", model_path=model_path, backend="numpy")
+    assert agents.registry.make("sac", model_path=model_path).backend == "torch"
     with np.load(out / "sac_puma.actor.npz") as data:  # an export of some other zip
         arrays = {key: data[key] for key in data.files}
     arrays["source_sha256"] = np.array("0" * 64)
     np.savez(actor_path(model_path), **arrays)
     with pytest.warns(UserWarning, match="re-export"):
-        assert agents.base.make("sac", model_path=model_path).backend == "torch"
+        assert agents.registry.make("sac", model_path=model_path).backend == "torch"
     with pytest.raises(ValueError, match="SHA-256"):
-        agents.base.make("sac", model_path=model_path, backend="numpy")
+        agents.registry.make("sac", model_path=model_path, backend="numpy")
     export_actor(model_path)
-    assert agents.base.make("sac", model_path=model_path).backend == "numpy"
+    assert agents.registry.make("sac", model_path=model_path).backend == "numpy"
 
 
 @pytest.mark.slow  # the training fixture
@@ -253,9 +253,9 @@ def test_policy_replays_exactly_what_training_saw(rl, trained, backend):
         wrapped_q.append(info["q"])
         done = terminated or truncated
 
-    policy = agents.base.make("sac", model_path=out / "sac_puma.zip", backend=backend)
+    policy = agents.registry.make("sac", model_path=out / "sac_puma.zip", backend=backend)
     assert policy.backend == backend
-    env = puma_env.PumaFaultyEnv(scenario)
+    env = PumaFaultyEnv(scenario)
     for _ in range(2):  # a second episode checks that reset() restores the policy's state
         policy.reset()
         obs, _ = env.reset(seed=0)
@@ -274,8 +274,8 @@ def test_policy_replays_exactly_what_training_saw(rl, trained, backend):
 @pytest.mark.slow  # the training fixture
 def test_policy_predict_has_the_sb3_signature(rl, trained):
     out, _ = trained
-    policy = agents.base.make("sac", model_path=out / "sac_puma.zip")
-    obs = puma_env.PumaFaultyEnv(scenarios.nominal()).reset(seed=0)[0]
+    policy = agents.registry.make("sac", model_path=out / "sac_puma.zip")
+    obs = PumaFaultyEnv(scenarios.nominal()).reset(seed=0)[0]
     action, state = policy.predict(obs[None, :], episode_start=np.array([True]))
     assert action.shape == (1, 3) and state is None
     np.testing.assert_array_equal(action[0], policy.predict(obs, episode_start=True)[0])
@@ -290,11 +290,11 @@ def test_policy_predict_has_the_sb3_signature(rl, trained):
 @pytest.mark.slow  # the training fixture
 def test_scoring_through_the_harness(rl, trained):
     out, _ = trained
-    policy = agents.base.make("sac", model_path=out / "sac_puma.zip")
-    env = puma_env.PumaFaultyEnv(scenarios.paper().truncated(2.5))
-    trajectory = harness.run_episode(env, policy, seed=0)
+    policy = agents.registry.make("sac", model_path=out / "sac_puma.zip")
+    env = PumaFaultyEnv(scenarios.paper().truncated(2.5))
+    trajectory = episode.run_episode(env, policy, seed=0)
     assert trajectory.status == "ok" and trajectory.controller == "sac"
-    metrics = harness.episode_metrics(trajectory)
+    metrics = episode.episode_metrics(trajectory)
     assert np.all(np.isfinite(metrics.iae))
 
 
@@ -303,9 +303,9 @@ def test_the_shipped_model_loads_and_runs_without_nan():
     assert DEFAULT_MODEL_PATH.stat().st_size < 5e6
     exported = actor_path(DEFAULT_MODEL_PATH)
     assert exported.is_file() and exported.stat().st_size < 2e5, exported
-    policy = agents.base.make("sac")
+    policy = agents.registry.make("sac")
     assert policy.backend == "numpy"  # the export is of the shipped zip
-    env = puma_env.PumaFaultyEnv(scenarios.paper().replace(duration=3.5))
+    env = PumaFaultyEnv(scenarios.paper().replace(duration=3.5))
     obs, _ = env.reset(seed=0)
     done = False
     while not done:
@@ -345,17 +345,17 @@ def test_numpy_and_torch_actors_score_the_paper_scenario_alike(rl):
     200 N m correction, float32 rounding; 8.5e-5 N m measured), metrics within 1e-6."""
     runs = {}
     for backend in ("numpy", "torch"):
-        policy = agents.base.make("sac", backend=backend)
+        policy = agents.registry.make("sac", backend=backend)
         assert policy.backend == backend
-        trajectory = harness.run_episode(puma_env.PumaFaultyEnv(scenarios.paper()), policy,
+        trajectory = episode.run_episode(PumaFaultyEnv(scenarios.paper()), policy,
                                          seed=0)
         assert trajectory.status == "ok"
         runs[backend] = trajectory
     numpy_run, torch_run = runs["numpy"], runs["torch"]
     np.testing.assert_allclose(numpy_run.torque_command, torch_run.torque_command, rtol=0,
                                atol=2e-4)
-    np.testing.assert_allclose(_flat_metrics(harness.episode_metrics(numpy_run)),
-                               _flat_metrics(harness.episode_metrics(torch_run)), rtol=1e-6)
+    np.testing.assert_allclose(_flat_metrics(episode.episode_metrics(numpy_run)),
+                               _flat_metrics(episode.episode_metrics(torch_run)), rtol=1e-6)
 
 
 def test_a_missing_model_is_named_not_its_metadata(tmp_path):

@@ -7,13 +7,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from puma_env import Scenario, batch, kernels, layout, scenarios
+from puma_env import batch, kernels, layout, scenarios
 from puma_env.disturbances import Disturbance, SinusoidalTorque, paper_disturbance
 from puma_env.faults import (BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness,
                              fault_from_dict)
-from puma_env.sensors import SensorNoise
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
+from puma_env.scenario import Scenario
+from puma_env.sensors import SensorNoise
 
 REF = CycloidalReference((-0.5, 0.3, 1.0), (1.0, -0.2, 0.4), 4.0)
 

@@ -1,4 +1,4 @@
-"""The statistics of Monte Carlo tables (evaluate.stats), checked against scipy and against
+"""The statistics of Monte Carlo tables (evaluate.scoring.significance), checked against scipy and against
 data whose answer is known; then their place in summarize and in the tables.
 
 Every statistic here is deterministic (seeded), so the tolerances below are fixed numbers that
@@ -20,9 +20,12 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy import stats as sps
 
-from evaluate import montecarlo, stats, tables
-from evaluate.harness import EpisodeResult
-from evaluate.metrics import METRICS, EpisodeMetrics
+from evaluate.reporting import tables
+from evaluate.running.episode import EpisodeResult
+from evaluate.scoring import significance
+from evaluate.scoring.bootstrap import Interval, bootstrap_ci, interquartile_mean
+from evaluate.scoring.metrics import METRICS, EpisodeMetrics
+from evaluate.scoring.summary import summarize
 
 FAST = 999  # resamples, for tests that do not look at the interval's accuracy
 
@@ -32,12 +35,12 @@ FAST = 999  # resamples, for tests that do not look at the interval's accuracy
 
 def test_interquartile_mean_of_a_known_array():
     # Sorted: -50, 1, 2, 3, 4, 5, 6, 100; the middle half is 2, 3, 4, 5.
-    assert stats.interquartile_mean([100.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -50.0]) == 3.5
-    assert stats.interquartile_mean([1.0, 2.0, 9.0]) == 4.0  # int(0.75) = 0 cut: the mean
+    assert interquartile_mean([100.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -50.0]) == 3.5
+    assert interquartile_mean([1.0, 2.0, 9.0]) == 4.0  # int(0.75) = 0 cut: the mean
     x = np.random.default_rng(0).lognormal(size=101)
-    assert stats.interquartile_mean(x) == pytest.approx(sps.trim_mean(x, 0.25), rel=1e-15)
+    assert interquartile_mean(x) == pytest.approx(sps.trim_mean(x, 0.25), rel=1e-15)
     with pytest.raises(ValueError):
-        stats.interquartile_mean([])
+        interquartile_mean([])
 
 
 # --- bootstrap ----------------------------------------------------------------------------------
@@ -46,7 +49,7 @@ def test_interquartile_mean_of_a_known_array():
 @pytest.mark.parametrize("method", ["BCa", "percentile"])
 def test_bootstrap_ci_is_scipys_interval_of_the_mean(method):
     x = np.random.default_rng(1).exponential(size=30)
-    ours = stats.bootstrap_ci(x, seed=7, method=method)[0]
+    ours = bootstrap_ci(x, seed=7, method=method)[0]
     theirs = sps.bootstrap((x,), np.mean, method=method, rng=np.random.default_rng(7))
     assert ours.note == ""
     assert ours.low == pytest.approx(theirs.confidence_interval.low, rel=1e-12)
@@ -56,20 +59,20 @@ def test_bootstrap_ci_is_scipys_interval_of_the_mean(method):
 def test_bootstrap_ci_resamples_the_episodes_jointly_and_is_seeded():
     rng = np.random.default_rng(2)
     x = rng.normal(size=(25, 3))
-    joint = stats.bootstrap_ci(x, seed=3, n_resamples=FAST)
+    joint = bootstrap_ci(x, seed=3, n_resamples=FAST)
     # Each series alone, with the same seed, meets the same resampled episodes.
-    alone = [stats.bootstrap_ci(x[:, s], seed=3, n_resamples=FAST)[0] for s in range(3)]
+    alone = [bootstrap_ci(x[:, s], seed=3, n_resamples=FAST)[0] for s in range(3)]
     for j, a in zip(joint, alone):
         assert (j.low, j.high) == pytest.approx((a.low, a.high), rel=1e-12)
-    assert stats.bootstrap_ci(x, seed=3, n_resamples=FAST) == joint
-    assert stats.bootstrap_ci(x, seed=4, n_resamples=FAST) != joint
+    assert bootstrap_ci(x, seed=3, n_resamples=FAST) == joint
+    assert bootstrap_ci(x, seed=4, n_resamples=FAST) != joint
 
 
 def test_bootstrap_ci_with_missing_episodes_is_the_mean_over_the_drawn_ones_that_have_a_value():
     rng = np.random.default_rng(4)
     x = rng.lognormal(size=40)
     x[[3, 17, 30]] = np.nan  # episodes the controller did not complete
-    ours = stats.bootstrap_ci(x, seed=5)[0]
+    ours = bootstrap_ci(x, seed=5)[0]
     theirs = sps.bootstrap((x,), lambda s, axis: np.nanmean(s, axis=axis), vectorized=True,
                            rng=np.random.default_rng(5))
     assert ours.low == pytest.approx(theirs.confidence_interval.low, rel=1e-12)
@@ -81,7 +84,7 @@ def test_bootstrap_ci_covers_the_true_mean_about_95_percent_of_the_time():
     # them with these seeds (the binomial spread is +-7); a 90 % interval covers 895, a 99 %
     # one 982, both outside the bounds.
     x = np.random.default_rng(2025).normal(1.0, 1.0, size=(100, 1000))
-    intervals = stats.bootstrap_ci(x, seed=0, n_resamples=1999)
+    intervals = bootstrap_ci(x, seed=0, n_resamples=1999)
     low = np.array([i.low for i in intervals])
     high = np.array([i.high for i in intervals])
     coverage = np.mean((low <= 1.0) & (1.0 <= high))
@@ -93,16 +96,16 @@ def test_bootstrap_ci_covers_the_true_mean_about_95_percent_of_the_time():
 def test_bootstrap_ci_says_why_there_is_no_interval():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert stats.bootstrap_ci([1.0]) == [stats.Interval(None, None, "one episode")]
-        few, constant, rare = stats.bootstrap_ci(
+        assert bootstrap_ci([1.0]) == [Interval(None, None, "one episode")]
+        few, constant, rare = bootstrap_ci(
             [[1.0, 2.0, np.nan], [np.nan, 2.0, np.nan], [np.nan, 2.0, np.nan],
              [np.nan, 2.0, np.nan], [np.nan, 2.0, 5.0], [np.nan, 2.0, 6.0]], n_resamples=FAST)
-    assert few == stats.Interval(None, None, "1 of 6 episodes completed")
-    assert constant == stats.Interval(2.0, 2.0)  # a point: every resample has mean 2
+    assert few == Interval(None, None, "1 of 6 episodes completed")
+    assert constant == Interval(2.0, 2.0)  # a point: every resample has mean 2
     # Two values in six episodes: some resamples draw neither, where the mean is undefined.
     assert rare.low is None and rare.note.startswith("no completed episode in ")
     with pytest.raises(ValueError, match="confidence"):
-        stats.bootstrap_ci([1.0, 2.0], confidence=95)
+        bootstrap_ci([1.0, 2.0], confidence=95)
 
 
 @settings(max_examples=40, deadline=None)
@@ -111,7 +114,7 @@ def test_bootstrap_ci_says_why_there_is_no_interval():
 def test_bootstrap_ci_never_fails_and_stays_within_the_data(x):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        intervals = stats.bootstrap_ci(x, n_resamples=199)
+        intervals = bootstrap_ci(x, n_resamples=199)
     for s, interval in enumerate(intervals):
         values = x[~np.isnan(x[:, s]), s]
         if interval.low is None:
@@ -129,13 +132,13 @@ def test_holm_on_the_textbook_example():
     # 0.03, 0.005. Sorted: 0.005 <= 0.05/4 rejects H4; 0.01 <= 0.05/3 rejects H1; 0.03 >
     # 0.05/2 stops, so H3 and H2 stand. Adjusted: 4 * 0.005, 3 * 0.01, max(2 * 0.03, 0.03),
     # max(1 * 0.04, 0.06).
-    adjusted = stats.holm([0.01, 0.04, 0.03, 0.005])
+    adjusted = significance.holm([0.01, 0.04, 0.03, 0.005])
     np.testing.assert_allclose(adjusted, [0.03, 0.06, 0.06, 0.02], rtol=1e-15)
     assert (adjusted < 0.05).tolist() == [True, False, False, True]
-    np.testing.assert_allclose(stats.holm([0.3, 0.6]), [0.6, 0.6])  # capped, monotone
-    assert stats.holm([0.02]).tolist() == [0.02] and stats.holm([]).size == 0
+    np.testing.assert_allclose(significance.holm([0.3, 0.6]), [0.6, 0.6])  # capped, monotone
+    assert significance.holm([0.02]).tolist() == [0.02] and significance.holm([]).size == 0
     with pytest.raises(ValueError):
-        stats.holm([0.5, 1.5])
+        significance.holm([0.5, 1.5])
 
 
 def _holm_step_down(p: list[float], alpha: float) -> set[int]:
@@ -150,7 +153,7 @@ def _holm_step_down(p: list[float], alpha: float) -> set[int]:
 
 @given(st.lists(st.floats(0.0, 1.0), min_size=1, max_size=8), st.floats(0.001, 0.2))
 def test_holm_adjusted_p_values_reject_what_the_step_down_procedure_rejects(p, alpha):
-    adjusted = stats.holm(p)
+    adjusted = significance.holm(p)
     assert {i for i, a in enumerate(adjusted) if a <= alpha} == _holm_step_down(p, alpha)
     assert (adjusted >= np.asarray(p)).all() and (adjusted <= 1.0).all()
     bonferroni = {i for i, x in enumerate(p) if x * len(p) <= alpha}
@@ -163,14 +166,14 @@ def test_holm_adjusted_p_values_reject_what_the_step_down_procedure_rejects(p, a
 def test_friedman_is_scipys_and_a_non_completed_run_is_the_worst():
     rng = np.random.default_rng(6)
     x = rng.lognormal(size=(15, 4))
-    result = stats.friedman(x)
+    result = significance.friedman(x)
     expected = sps.friedmanchisquare(*x.T)
     assert (result.statistic, result.p_value) == pytest.approx(
         (expected.statistic, expected.pvalue), rel=1e-12)
     # +inf (did not complete) ranks after every completed run, tied with the other ones.
     x[[2, 5], 1] = x[5, 3] = np.inf
     worst = np.where(np.isinf(x), 1e300, x)
-    assert stats.friedman(x).p_value == pytest.approx(
+    assert significance.friedman(x).p_value == pytest.approx(
         sps.friedmanchisquare(*worst.T).pvalue, rel=1e-12)
 
 
@@ -178,15 +181,15 @@ def test_friedman_says_why_there_is_no_test():
     x = np.random.default_rng(7).normal(size=(10, 3))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert stats.friedman(x[:, :2]) == (None, None, "needs at least 3 controllers, got 2")
-        assert stats.friedman(x[:, :1]).note == "needs at least 3 controllers, got 1"
-        assert stats.friedman(x[:1]) == (None, None, "needs at least 2 episodes")
+        assert significance.friedman(x[:, :2]) == (None, None, "needs at least 3 controllers, got 2")
+        assert significance.friedman(x[:, :1]).note == "needs at least 3 controllers, got 1"
+        assert significance.friedman(x[:1]) == (None, None, "needs at least 2 episodes")
         tied = np.repeat(x[:, :1], 3, axis=1)
-        assert stats.friedman(tied).note == "every controller ties in every episode"
-        assert stats.friedman(np.full((5, 3), np.inf)).note == (
+        assert significance.friedman(tied).note == "every controller ties in every episode"
+        assert significance.friedman(np.full((5, 3), np.inf)).note == (
             "every controller ties in every episode")
     with pytest.raises(ValueError, match="inf"):
-        stats.friedman(np.where(x > 1.0, np.nan, x))
+        significance.friedman(np.where(x > 1.0, np.nan, x))
 
 
 # --- Wilcoxon against the best ------------------------------------------------------------------
@@ -195,18 +198,18 @@ def test_friedman_says_why_there_is_no_test():
 def test_wilcoxon_holm_is_scipys_signed_rank_test_holm_corrected():
     rng = np.random.default_rng(8)
     x = rng.lognormal(size=(30, 4)) + np.array([0.0, 0.1, 0.5, 1.0])
-    comparisons = stats.wilcoxon_holm(x, best=0)
+    comparisons = significance.wilcoxon_holm(x, best=0)
     raw = [sps.wilcoxon(x[:, c], x[:, 0]).pvalue for c in (1, 2, 3)]
     assert comparisons[0] == (None, None, False, "the best")
     assert [c.p_value for c in comparisons[1:]] == pytest.approx(raw, rel=1e-12)
-    assert [c.p_value_holm for c in comparisons[1:]] == pytest.approx(stats.holm(raw).tolist())
-    assert [c.significant for c in comparisons[1:]] == [a < 0.05 for a in stats.holm(raw)]
+    assert [c.p_value_holm for c in comparisons[1:]] == pytest.approx(significance.holm(raw).tolist())
+    assert [c.significant for c in comparisons[1:]] == [a < 0.05 for a in significance.holm(raw)]
 
 
 def test_two_identical_controllers_are_never_significantly_different():
     x = np.random.default_rng(9).lognormal(size=(40, 1))
     x[[4, 9], 0] = np.inf
-    comparisons = stats.wilcoxon_holm(np.hstack([x, x]), best=0)
+    comparisons = significance.wilcoxon_holm(np.hstack([x, x]), best=0)
     assert comparisons[1] == (None, None, False, "equal to the best in every episode")
 
 
@@ -219,7 +222,7 @@ def test_a_copy_of_any_controller_is_never_significantly_different_from_it(x, be
     copied = np.hstack([x, x[:, [best]]])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        _, comparisons = stats.compare_to_best(copied, best)
+        _, comparisons = significance.compare_to_best(copied, best)
     assert not comparisons[-1].significant and comparisons[-1].p_value is None
     assert len(comparisons) == x.shape[1] + 1 and not comparisons[best].significant
 
@@ -232,7 +235,7 @@ def test_a_controller_better_on_every_episode_is_significant_with_six_episodes_o
     rng = np.random.default_rng(n)
     worse = rng.lognormal(size=n)
     x = np.column_stack([worse - rng.uniform(0.01, 0.5, size=n), worse])
-    comparison = stats.wilcoxon_holm(x, best=0)[1]
+    comparison = significance.wilcoxon_holm(x, best=0)[1]
     assert comparison.p_value == pytest.approx(2.0 / 2**n, rel=1e-12)
     assert comparison.significant is significant
 
@@ -243,7 +246,7 @@ def test_divergence_is_the_largest_difference_and_a_double_divergence_no_differe
     other = best + rng.normal(0.0, 0.2, size=12)
     other[[1, 4]] = np.inf           # only the other diverged: it lost by the most there is
     best[7] = other[7] = np.inf      # both diverged: nothing to compare, dropped
-    p_value = stats.wilcoxon_holm(np.column_stack([best, other]), best=0)[1].p_value
+    p_value = significance.wilcoxon_holm(np.column_stack([best, other]), best=0)[1].p_value
     d = np.delete(other - np.where(np.isinf(best), 0.0, best), 7)
     d[np.isinf(d)] = 1e6  # larger than any finite difference: the same ranks
     # Two tied divergences: the tie-corrected normal approximation.
@@ -253,14 +256,14 @@ def test_divergence_is_the_largest_difference_and_a_double_divergence_no_differe
 def test_wilcoxon_holm_edge_cases_do_not_fail():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert stats.wilcoxon_holm([[1.0]], best=0) == [(None, None, False, "the best")]
-        one_episode = stats.wilcoxon_holm([[1.0, 2.0, 3.0]], best=0)
+        assert significance.wilcoxon_holm([[1.0]], best=0) == [(None, None, False, "the best")]
+        one_episode = significance.wilcoxon_holm([[1.0, 2.0, 3.0]], best=0)
         assert [c.note for c in one_episode[1:]] == ["needs at least 2 episodes"] * 2
-        same = stats.wilcoxon_holm(np.ones((8, 3)), best=1)
+        same = significance.wilcoxon_holm(np.ones((8, 3)), best=1)
         assert [c.note for c in same] == ["equal to the best in every episode", "the best",
                                           "equal to the best in every episode"]
     with pytest.raises(ValueError, match="best"):
-        stats.wilcoxon_holm(np.ones((4, 2)), best=2)
+        significance.wilcoxon_holm(np.ones((4, 2)), best=2)
 
 
 def test_differences_are_marked_only_when_the_friedman_test_rejects_too():
@@ -270,12 +273,12 @@ def test_differences_are_marked_only_when_the_friedman_test_rejects_too():
     a = np.linspace(1.0, 2.0, 8)
     c = np.where(np.arange(8) < 4, a - 0.5, a + 5.0)
     x = np.column_stack([a, a + 0.1, c])
-    friedman, comparisons = stats.compare_to_best(x, best=0)
+    friedman, comparisons = significance.compare_to_best(x, best=0)
     assert friedman.p_value == pytest.approx(math.exp(-2.0), rel=1e-12)
     assert comparisons[1].p_value_holm < 0.05 and not comparisons[1].significant
     assert comparisons[1].note == "not marked: Friedman p = 0.14 >= 0.05"
     # With two controllers there is no Friedman test and nothing to protect.
-    _, two = stats.compare_to_best(x[:, :2], best=0)
+    _, two = significance.compare_to_best(x[:, :2], best=0)
     assert two[1].significant and two[1].note == ""
 
 
@@ -306,7 +309,7 @@ NAMES = ["steady", "twin", "fragile", "slow"]
 
 
 def test_summarize_fills_the_statistics_of_every_cell():
-    rows = {s.controller: s for s in montecarlo.summarize(study(), NAMES)}
+    rows = {s.controller: s for s in summarize(study(), NAMES)}
     steady, twin, fragile, slow = (rows[n].cells["iae"][0] for n in NAMES)
     assert steady.best and steady.test_note == "the best" and steady.p_value is None
     # The twin has the same values: never significant.
@@ -318,7 +321,7 @@ def test_summarize_fills_the_statistics_of_every_cell():
     assert fragile.significant_vs_best and fragile.p_value_holm < 0.05
     assert slow.significant_vs_best and slow.p_value == pytest.approx(2.0 / 2**12)
     assert steady.ci_low < steady.mean < steady.ci_high
-    assert steady.iqm == pytest.approx(stats.interquartile_mean(
+    assert steady.iqm == pytest.approx(interquartile_mean(
         [r.metrics.iae[0] for r in study() if r.controller == "steady"]))
     assert steady.friedman_p == fragile.friedman_p < 1e-3 and steady.friedman_note == ""
     # 2 of 12 completed: some resamples draw neither.
@@ -328,24 +331,24 @@ def test_summarize_fills_the_statistics_of_every_cell():
 
 def test_summarize_statistics_are_seeded_and_their_levels_are_arguments():
     results = study()
-    first = montecarlo.summarize(results, NAMES, n_resamples=FAST)
-    assert montecarlo.summarize(results, NAMES, n_resamples=FAST) == first
-    other = montecarlo.summarize(results, NAMES, n_resamples=FAST, seed=1)
+    first = summarize(results, NAMES, n_resamples=FAST)
+    assert summarize(results, NAMES, n_resamples=FAST) == first
+    other = summarize(results, NAMES, n_resamples=FAST, seed=1)
     assert other[0].cells["iae"][0].ci_low != first[0].cells["iae"][0].ci_low
     assert other[0].cells["iae"][0].p_value_holm == first[0].cells["iae"][0].p_value_holm
-    wide = montecarlo.summarize(results, NAMES, n_resamples=FAST, confidence=0.99)[0]
+    wide = summarize(results, NAMES, n_resamples=FAST, confidence=0.99)[0]
     narrow = first[0].cells["iae"][0]
     assert wide.cells["iae"][0].ci_low < narrow.ci_low < narrow.ci_high < wide.cells["iae"][
         0].ci_high
-    strict = montecarlo.summarize(results, NAMES, n_resamples=FAST, alpha=1e-6)
+    strict = summarize(results, NAMES, n_resamples=FAST, alpha=1e-6)
     assert not any(c.significant_vs_best for s in strict for c in s.cells["iae"])
 
 
 def test_summarize_of_one_episode_or_one_controller_says_why_there_are_no_statistics():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        single = montecarlo.summarize([episode("a", 0, 1.0), episode("b", 0, 2.0)], ["a", "b"])
-        alone = montecarlo.summarize(study(), ["steady"])[0].cells["ise"][1]
+        single = summarize([episode("a", 0, 1.0), episode("b", 0, 2.0)], ["a", "b"])
+        alone = summarize(study(), ["steady"])[0].cells["ise"][1]
     cell = single[1].cells["iae"][0]
     assert cell.iqm == 2.0 and cell.ci_low is None and cell.ci_note == "one episode"
     assert cell.test_note == "needs at least 2 episodes" and not cell.significant_vs_best
@@ -354,7 +357,7 @@ def test_summarize_of_one_episode_or_one_controller_says_why_there_are_no_statis
 
 
 def test_markdown_monte_carlo_table_has_intervals_marks_legend_and_friedman_row():
-    text = tables.to_markdown(montecarlo.summarize(study(), NAMES),
+    text = tables.to_markdown(summarize(study(), NAMES),
                               context={"scenario": "test", "episodes": 12})
     assert "mean [95 % CI] over episodes" in text
     assert "* differs from the best of its column at 5 % (Wilcoxon signed-rank" in text
@@ -371,7 +374,7 @@ def test_markdown_monte_carlo_table_has_intervals_marks_legend_and_friedman_row(
 
 
 def test_csv_json_and_latex_carry_the_statistics():
-    summaries = montecarlo.summarize(study(), NAMES, n_resamples=FAST)
+    summaries = summarize(study(), NAMES, n_resamples=FAST)
     rows = list(csv.DictReader(io.StringIO(tables.to_csv(summaries))))
     assert set(tables.STATISTICS) <= set(rows[0])
     steady = next(r for r in rows if r["controller"] == "steady")
@@ -390,7 +393,7 @@ def test_csv_json_and_latex_carry_the_statistics():
 
 
 def test_single_episode_tables_show_no_statistics():
-    summaries = montecarlo.summarize([episode("a", 0, 1.0), episode("b", 0, 2.0)], ["a", "b"])
+    summaries = summarize([episode("a", 0, 1.0), episode("b", 0, 2.0)], ["a", "b"])
     for text in (tables.to_markdown(summaries), tables.to_latex(summaries)):
         assert "[" not in text.replace("[38]", "") and "Friedman" not in text
         assert "Not computed" not in text

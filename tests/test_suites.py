@@ -62,8 +62,8 @@ def test_ftc_v1_families_sizes_and_episodes(ftc_v1):
 
 def test_paper_noisy_has_the_encoder_noise_of_the_tuning_study(ftc_v1):
     """The suite writes the noise out (it must not follow a later change of the constant);
-    at the suite's drawing it was evaluate.tuning.ENCODER_NOISE."""
-    from evaluate.tuning import ENCODER_NOISE
+    at the suite's drawing it was evaluate.studies.tuning.objective.ENCODER_NOISE."""
+    from evaluate.studies.tuning.objective import ENCODER_NOISE
 
     scenario = ftc_v1.family("paper-noisy").episodes()[0][0]
     assert scenario.sensor_noise == ENCODER_NOISE

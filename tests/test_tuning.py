@@ -15,31 +15,40 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from agents.gains import Gains, Tunable
+from agents.registry import gains_class_of
 
 import agents
-from agents.base import Gains, Tunable, gains_class_of
 from agents.gain_sets import GainSet, available_gain_sets, load_gain_set
-from evaluate import cli, tuning
-from evaluate.harness import EpisodeResult, EpisodeTask, run_task
-from evaluate.metrics import EpisodeMetrics
+from evaluate.cli import puma_eval
+from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
+from evaluate.scoring.cost import LOST_ERROR, episode_cost, episode_effort, geometric_mean
+from evaluate.scoring.metrics import EpisodeMetrics
+from evaluate.studies.tuning.objective import (NOMINAL_SETTLE_TIME, ScenarioSets, nominal_error,
+                                               scenario_sets, score_candidates)
+from evaluate.studies.tuning.report import table_markdown
+from evaluate.studies.tuning.selection import publication_tables, select
+from evaluate.studies.tuning.space import default_point, edge_warnings
+from evaluate.studies.tuning.study import (completed, is_feasible, open_storage, open_study,
+                                           optimize)
 from puma_env.faults import BiasFault
 
 optuna = pytest.importorskip("optuna")
 
 ROOT = Path(__file__).resolve().parent.parent
-TUNABLE = [name for name in agents.available() if name != "sac"]
+TUNABLE = [name for name in agents.registry.available() if name != "sac"]
 DURATION = 0.3  # s, every episode of the small studies
 
 
-def tiny_sets(train: int = 2, noise=None) -> tuning.ScenarioSets:
-    return tuning.scenario_sets(0, train, 2, 2, noise=noise, duration=DURATION)
+def tiny_sets(train: int = 2, noise=None) -> ScenarioSets:
+    return scenario_sets(0, train, 2, 2, noise=noise, duration=DURATION)
 
 
 def run_study(controllers, storage, trials: int, seed: int = 0, batch_trials: int = 2):
     sets = tiny_sets()
-    studies = {c: tuning.open_study(c, storage, sets, prefix="test", multi_objective=False)
+    studies = {c: open_study(c, storage, sets, prefix="test", multi_objective=False)
                for c in controllers}
-    tuning.optimize(studies, sets, trials=trials, seed=seed, batch_trials=batch_trials)
+    optimize(studies, sets, trials=trials, seed=seed, batch_trials=batch_trials)
     return studies, sets
 
 
@@ -60,8 +69,8 @@ def test_search_space_points_are_valid_gains_that_round_trip(name):
     for point in corners + random:
         gains = cls.from_multipliers(point)  # validated by the dataclass
         assert cls.from_dict(json.loads(json.dumps(gains.to_dict()))) == gains
-        agents.make(name, **gains.to_dict())
-    assert cls.from_multipliers(tuning.default_point(name)) == cls()
+        agents.registry.make(name, **gains.to_dict())
+    assert cls.from_multipliers(default_point(name)) == cls()
 
 
 def test_ratio_keeps_the_joint_ratios_and_per_joint_frees_them():
@@ -100,12 +109,12 @@ def test_bad_declarations_are_refused():
 
 
 def test_edges_are_detected_on_log_and_linear_ranges():
-    assert tuning.edge_warnings("pid", {"kp": 0.0101, "ki": 1.0, "kd": 99.0}) == [
+    assert edge_warnings("pid", {"kp": 0.0101, "ki": 1.0, "kd": 99.0}) == [
         "pid.kp at the lower edge of its range: multiplier 0.0101 in [0.01, 100]",
         "pid.kd at the upper edge of its range: multiplier 99 in [0.01, 100]"]
-    point = {**tuning.default_point("nftsmc"), "l2": 1.295}
-    assert [w.split(" at ")[0] for w in tuning.edge_warnings("nftsmc", point)] == ["nftsmc.l2"]
-    assert tuning.edge_warnings("nftsmc", tuning.default_point("nftsmc")) == []
+    point = {**default_point("nftsmc"), "l2": 1.295}
+    assert [w.split(" at ")[0] for w in edge_warnings("nftsmc", point)] == ["nftsmc.l2"]
+    assert edge_warnings("nftsmc", default_point("nftsmc")) == []
 
 
 # --- objective -------------------------------------------------------------------------------
@@ -119,22 +128,22 @@ def _result(status: str, end_time: float) -> EpisodeResult:
 
 
 def test_a_lost_episode_costs_a_penalty_growing_with_the_time_lost():
-    assert tuning.episode_cost(_result("ok", 10.0), 10.0) == pytest.approx(0.6)
-    early, late = (tuning.episode_cost(_result("diverged", t), 10.0) for t in (2.0, 9.0))
+    assert episode_cost(_result("ok", 10.0), 10.0) == pytest.approx(0.6)
+    early, late = (episode_cost(_result("diverged", t), 10.0) for t in (2.0, 9.0))
     assert early == pytest.approx(0.6 + 3 * 4 * np.pi * (8.0 + 1.0))
     assert late == pytest.approx(0.6 + 3 * 4 * np.pi * (1.0 + 1.0))
-    assert tuning.episode_cost(_result("failed", 10.0), 10.0) == pytest.approx(
+    assert episode_cost(_result("failed", 10.0), 10.0) == pytest.approx(
         0.6 + 3 * 4 * np.pi)
-    assert tuning.nominal_error(_result("diverged", 1.0)) == tuning.LOST_ERROR
-    assert tuning.episode_effort(_result("ok", 10.0)) == 6.0
-    assert tuning.geometric_mean([0.01, 100.0]) == pytest.approx(1.0)
+    assert nominal_error(_result("diverged", 1.0)) == LOST_ERROR
+    assert episode_effort(_result("ok", 10.0)) == 6.0
+    assert geometric_mean([0.01, 100.0]) == pytest.approx(1.0)
 
 
 def test_the_nominal_episode_measures_the_error_after_the_settling_time():
-    sets = tuning.scenario_sets(0, 1, 1, 1, duration=1.0)
-    (score,), _ = tuning.score_candidates([("pid", {})], sets.train, sets.nominal)
+    sets = scenario_sets(0, 1, 1, 1, duration=1.0)
+    (score,), _ = score_candidates([("pid", {})], sets.train, sets.nominal)
     recorded = run_task(EpisodeTask("pid", sets.nominal, 0, keep_trajectory=True)).trajectory
-    late = recorded.time >= tuning.NOMINAL_SETTLE_TIME
+    late = recorded.time >= NOMINAL_SETTLE_TIME
     assert score.nominal_error == pytest.approx(
         np.abs(recorded.tracking_error[late]).max(), rel=1e-12)
     assert score.feasible
@@ -149,8 +158,8 @@ def test_batched_objective_equals_the_per_episode_objective():
     candidates = [("pid", {}), ("ctc", {}), ("nftsmc", {}),
                   ("aft2ftsmc", gains_class_of("aft2ftsmc").from_multipliers(
                       {"alpha": 3.0}).to_dict())]
-    batched, _ = tuning.score_candidates(candidates, episodes, sets.nominal, batched=True)
-    single, _ = tuning.score_candidates(candidates, episodes, sets.nominal, batched=False)
+    batched, _ = score_candidates(candidates, episodes, sets.nominal, batched=True)
+    single, _ = score_candidates(candidates, episodes, sets.nominal, batched=False)
     assert all(s.lost == 1 for s in batched)
     for a, b in zip(batched, single):
         assert a.costs == pytest.approx(b.costs, rel=1e-9, abs=1e-15)
@@ -168,38 +177,38 @@ def test_trial_0_is_the_default_and_the_same_seed_gives_the_same_study():
     again, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), trials=5)
     other, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), trials=5, seed=1)
     for controller in ("pid", "ctc"):
-        trials = tuning.completed(first[controller])
+        trials = completed(first[controller])
         assert len(trials) == 5
-        assert trials[0].params == tuning.default_point(controller)
-        (default,), _ = tuning.score_candidates([(controller, {})], sets.train, sets.nominal)
+        assert trials[0].params == default_point(controller)
+        (default,), _ = score_candidates([(controller, {})], sets.train, sets.nominal)
         assert trials[0].value == default.objective
-        assert min(t.value for t in trials if tuning.is_feasible(t)) <= default.objective
+        assert min(t.value for t in trials if is_feasible(t)) <= default.objective
         assert [(t.params, t.value) for t in trials] == [
-            (t.params, t.value) for t in tuning.completed(again[controller])]
+            (t.params, t.value) for t in completed(again[controller])]
         assert [t.params for t in trials[1:]] != [
-            t.params for t in tuning.completed(other[controller])[1:]]
+            t.params for t in completed(other[controller])[1:]]
 
 
 def test_selection_and_report_on_a_tiny_study(tmp_path):
     studies, sets = run_study(["pid"], optuna.storages.InMemoryStorage(), trials=4)
-    selection = tuning.select(studies, sets)["pid"]
+    selection = select(studies, sets)["pid"]
     assert selection.validation_objective <= selection.default_validation_objective
-    tables = tuning.publication_tables({"pid": selection}, sets)
+    tables = publication_tables({"pid": selection}, sets)
     assert [t.costs.shape for t in tables] == [(2, 2), (2, 2), (1, 2)]
-    text = tuning.table_markdown(tables[0])
+    text = table_markdown(tables[0])
     assert "| PID | default |" in text and "| PID | tuned |" in text
 
 
 def test_a_resumed_study_refuses_another_training_set():
     storage = optuna.storages.InMemoryStorage()
-    tuning.open_study("pid", storage, tiny_sets(2), prefix="t", multi_objective=False)
+    open_study("pid", storage, tiny_sets(2), prefix="t", multi_objective=False)
     with pytest.raises(ValueError, match="another configuration"):
-        tuning.open_study("pid", storage, tiny_sets(3), prefix="t", multi_objective=False)
+        open_study("pid", storage, tiny_sets(3), prefix="t", multi_objective=False)
 
 
 def _puma_tune(journal: Path, trials: int, worker: int) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "evaluate.tuning", "--controllers", "pid", "--trials",
+        [sys.executable, "-m", "evaluate.cli.puma_tune", "--controllers", "pid", "--trials",
          str(trials), "--train-episodes", "2", "--duration", str(DURATION), "--batch-trials",
          "2", "--storage", str(journal), "--worker", str(worker), "--trials-only", "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -211,18 +220,18 @@ def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path)
     for process in workers:
         _, err = process.communicate(timeout=120)
         assert process.returncode == 0, err
-    study = optuna.load_study(study_name="tuned-pid", storage=tuning.open_storage(journal))
-    trials = tuning.completed(study)
+    study = optuna.load_study(study_name="tuned-pid", storage=open_storage(journal))
+    trials = completed(study)
     assert 8 <= len(trials) <= 8 + 2  # each stops at the budget; a last round may overlap
     assert {t.user_attrs["worker"] for t in trials} == {0, 1}
-    assert sum(t.params == tuning.default_point("pid") for t in trials) >= 1
+    assert sum(t.params == default_point("pid") for t in trials) >= 1
     before = {t.number: t.params for t in trials}
 
     resumed = _puma_tune(journal, len(trials) + 4, 0)
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err
-    after = tuning.completed(optuna.load_study(study_name="tuned-pid",
-                                               storage=tuning.open_storage(journal)))
+    after = completed(optuna.load_study(study_name="tuned-pid",
+                                               storage=open_storage(journal)))
     assert len(after) == len(trials) + 4
     assert {t.number: t.params for t in after if t.number in before} == before
     assert min(t.number for t in after if t.number not in before) == len(trials)
@@ -238,19 +247,19 @@ def test_gain_files_load_and_set_overrides(tmp_path, capsys):
             "package_version"} <= set(
         shipped.metadata["study"])
     for name, gains in shipped.controllers.items():
-        assert agents.make(name, gains="tuned").gains == gains_class_of(name).from_dict(gains)
+        assert agents.registry.make(name, gains="tuned").gains == gains_class_of(name).from_dict(gains)
 
     path = tmp_path / "mine.json"
     GainSet("mine", {"pid": {"kp": [1.0, 2.0, 3.0]}}).save(path)
-    assert agents.make("pid", gains=path).gains.kp == (1.0, 2.0, 3.0)
-    assert agents.make("pid", gains=path, kd=5.0).gains.kd == (5.0, 5.0, 5.0)
+    assert agents.registry.make("pid", gains=path).gains.kp == (1.0, 2.0, 3.0)
+    assert agents.registry.make("pid", gains=path, kd=5.0).gains.kd == (5.0, 5.0, 5.0)
     with pytest.raises(ValueError, match="no gains for 'ctc'"):
-        agents.make("ctc", gains=path)
+        agents.registry.make("ctc", gains=path)
     with pytest.raises(ValueError, match="neither a shipped set"):
         load_gain_set("no-such-set")
 
     out = tmp_path / "run"
-    assert cli.main(["--controllers", "pid,ctc", "--duration", "0.2", "--gains", str(path),
+    assert puma_eval.main(["--controllers", "pid,ctc", "--duration", "0.2", "--gains", str(path),
                      "--set", "pid.kd=7", "--set", "ctc.kp=1,2,3", "--quiet", "--no-figures",
                      "--out", str(out)]) == 0
     configs = {c["name"]: c["config"]["gains"]
@@ -259,7 +268,7 @@ def test_gain_files_load_and_set_overrides(tmp_path, capsys):
     assert configs["ctc"]["kp"] == [1.0, 2.0, 3.0]
     for bad in (["--set", "pid.kp"], ["--set", "sac.kp=1"], ["--set", "pid.nope=1"]):
         with pytest.raises(SystemExit):
-            cli.main(["--controllers", "pid", "--duration", "0.2", "--quiet", *bad])
+            puma_eval.main(["--controllers", "pid", "--duration", "0.2", "--quiet", *bad])
     capsys.readouterr()
 
 
@@ -268,7 +277,9 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
     plugin.write_text(
         "from dataclasses import dataclass\n"
         "from typing import ClassVar\n"
-        "from agents.base import Controller, PositiveJointGains, Tunable, register\n"
+        "from agents.controller import Controller\n"
+        "from agents.gains import PositiveJointGains, Tunable\n"
+        "from agents.registry import register\n"
         "@dataclass(frozen=True)\n"
         "class PDGains(PositiveJointGains):\n"
         "    kp: tuple = (3000.0, 8000.0, 1500.0)\n"
@@ -282,7 +293,7 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
         "    gains_class = PDGains\n"
         "    law = staticmethod(pd_law)\n")
     result = subprocess.run(
-        [sys.executable, "-m", "evaluate.tuning", "--import", str(plugin), "--controllers",
+        [sys.executable, "-m", "evaluate.cli.puma_tune", "--import", str(plugin), "--controllers",
          "my_pd", "--trials", "3", "--train-episodes", "2", "--validation-episodes", "2",
          "--test-episodes", "2", "--duration", str(DURATION), "--out", str(tmp_path / "out"),
          "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)

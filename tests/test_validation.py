@@ -20,19 +20,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from puma_env import Scenario, kernels, scenarios
+from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance, SinusoidalTorque
 from puma_env.env import PumaFaultyEnv, RewardWeights
 from puma_env.faults import FAULT_KINDS, BiasFault, IncipientBias, LossOfEffectiveness
-from puma_env.sensors import SENSOR_FAULT_KINDS, SensorNoise
+from puma_env.jit import NUMBA_AVAILABLE
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
-from puma_env.scenario import DT_RANGE, JOINT_RANGES_DEG, MAX_STEPS
+from puma_env.scenario import DT_RANGE, JOINT_RANGES_DEG, MAX_STEPS, Scenario
+from puma_env.sensors import SENSOR_FAULT_KINDS, SensorNoise
 from puma_env.validation import FieldError
 from puma_env.vector_env import PumaFaultyVectorEnv
 
-BACKENDS = ["numpy", "numba"] if kernels.NUMBA_AVAILABLE else ["numpy"]
+BACKENDS = ["numpy", "numba"] if NUMBA_AVAILABLE else ["numpy"]
 PAPER = scenarios.paper().to_dict()
 #: Every field name a path can hold, at any level.
 FIELD_NAMES = {f.name for cls in (Scenario, PayloadSchedule, Disturbance, SinusoidalTorque,

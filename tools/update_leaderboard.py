@@ -27,7 +27,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is installed
 
-from evaluate import cli, leaderboard  # noqa: E402
+from evaluate.cli import puma_eval  # noqa: E402
+from evaluate.studies import leaderboard  # noqa: E402
+
 DOC = ROOT / "docs" / "leaderboard.md"
 KEPT = ROOT / "docs" / "results" / "leaderboard"
 SUITE = "ftc-v1"
@@ -76,7 +78,7 @@ def main(argv: list[str]) -> int:
         where = machine()
         start = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
-            status = cli.main([*ARGUMENTS, "--out", tmp, "--quiet"])
+            status = puma_eval.main([*ARGUMENTS, "--out", tmp, "--quiet"])
             if status != 0:
                 return status
             KEPT.mkdir(parents=True, exist_ok=True)

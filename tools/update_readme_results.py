@@ -19,7 +19,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from evaluate import cli
+from evaluate.cli import puma_eval
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -35,7 +35,7 @@ DOCS_ONLY = {"montecarlo-1000": ["--episodes", "1000"]}
 def run_study(arguments: list[str], destination: Path) -> str:
     """Run puma-eval into a temporary folder, keep its light outputs, return its table.md."""
     with tempfile.TemporaryDirectory() as tmp:
-        cli.main(["--out", tmp, "--quiet", *arguments])
+        puma_eval.main(["--out", tmp, "--quiet", *arguments])
         if destination.exists():
             shutil.rmtree(destination)
         (destination / "figures").mkdir(parents=True)

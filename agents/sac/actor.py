@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import threads_for
-from puma_env.kernels import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
+from puma_env.jit import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.typing import FloatArray
 
 if TYPE_CHECKING:

@@ -1,4 +1,4 @@
-"""A trained SAC model as a policy of :mod:`agents.policies`: ``agents.make("sac")``.
+"""A trained SAC model as a policy of :mod:`agents.policies`: ``agents.registry.make("sac")``.
 
 :class:`SACPolicy` replays on raw env observations what the agent saw in training (see
 :mod:`agents.sac`): the same features, the same action rescaling, the same base controller and
@@ -75,7 +75,7 @@ class SACPolicy(BatchedPolicy):
     Examples
     --------
     >>> import numpy as np, agents
-    >>> sac = agents.make("sac")  # the shipped model, its actor exported to numpy
+    >>> sac = agents.registry.make("sac")  # the shipped model, its actor exported to numpy
     >>> sac.backend, sac.act(np.zeros(15)).shape
     ('numpy', (3,))
     """

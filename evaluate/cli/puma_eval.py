@@ -1,0 +1,426 @@
+"""``puma-eval``: every controller on one scenario (the paper's Table 1 and Figures 3-8), a
+Monte Carlo study over randomized scenarios, or the leaderboard of a benchmark suite.
+
+Examples
+--------
+::
+
+    puma-eval                                      # paper scenario, every classical controller
+    puma-eval --format json > table.json
+    puma-eval --out results/paper --compare-paper  # tables, figures, trajectories, record
+    puma-eval --episodes 20 --workers 2            # Monte Carlo over scenarios.randomized
+    puma-eval --controllers ctc,aft2ftsmc,aft1ftsmc --scenario my.json --duration 4
+    puma-eval --suite ftc-v1 --gains default,tuned --out results/ftc-v1   # leaderboard
+
+See ``docs/evaluation.md`` for the outputs and conventions, ``docs/leaderboard.md`` for the
+suites and their score. The options are resolved and checked in :mod:`evaluate.cli.eval_options`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import shlex
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any, TextIO
+
+import agents
+from agents.sac.policy import DEFAULT_MODEL_PATH
+from evaluate.cli import eval_options
+from evaluate.cli.eval_options import default_controllers
+from evaluate.reporting import matlab, tables
+from evaluate.running import journal
+from evaluate.running.dispatch import StudyInterrupted, run_tasks
+from evaluate.running.episode import EpisodeResult
+from evaluate.scoring import summary
+from evaluate.scoring.metrics import METRICS
+from evaluate.studies import leaderboard, montecarlo
+from puma_env import jit, scenarios, suites
+from puma_env.scenario import Scenario
+
+__all__ = ["PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser", "main"]
+
+#: The table's formats (``--format``) and the suffix of each one's file in ``--out DIR``.
+TABLE_SUFFIXES = {"markdown": "md", "csv": "csv", "json": "json", "latex": "tex"}
+PROPOSED = "aft2ftsmc"
+#: Named scenarios that are the paper's (its reading and the literal one) for --compare-paper.
+PAPER_SCENARIOS = ("paper", "paper-literal")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``puma-eval``."""
+    parser = argparse.ArgumentParser(
+        prog="puma-eval",
+        description="Score controllers on PumaFaulty-v0: the paper's Table 1 analog (IAE, ISE, "
+                    "IATE, ISV per joint) on one scenario, a Monte Carlo study, or the "
+                    "leaderboard of a benchmark suite (--suite).",
+        epilog="Outputs and conventions: docs/evaluation.md.")
+    parser.add_argument(
+        "--controllers", metavar="LIST",
+        help="comma-separated registered names (default: every classical controller, "
+             f"{', '.join(default_controllers())}; the ablations "
+             f"{', '.join(agents.registry.in_group('ablation'))} only when named; sac when a model "
+             "is given or shipped)")
+    parser.add_argument(
+        "--import", dest="imports", action="append", default=[], metavar="MODULE|FILE.py",
+        help="import a module or a Python file first, e.g. one that registers your own "
+             "controller with agents.registry.register (repeatable)")
+    parser.add_argument(
+        "--scenario", metavar="NAME|FILE.json",
+        help=f"a named scenario ({', '.join(scenarios.available())}) or a Scenario JSON file "
+             "(default: paper); not with --episodes")
+    parser.add_argument(
+        "--suite", choices=suites.names(),
+        help="run every episode of a benchmark suite (puma_env.suites) and print its "
+             "leaderboard; --out DIR writes leaderboard.json and leaderboard.md")
+    parser.add_argument("--duration", type=float, metavar="SECONDS",
+                        help="cut every scenario to this length (faults starting later dropped)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of env.reset, and of the Monte Carlo scenarios (default 0)")
+    parser.add_argument("--episodes", type=int, metavar="N",
+                        help="Monte Carlo: N scenarios from scenarios.randomized; every "
+                             "controller runs each of them")
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="local processes running episodes in parallel (default 1; the "
+                             "results do not depend on it)")
+    parser.add_argument("--format", choices=tables.FORMATS, default="markdown",
+                        help="format of the table on stdout (default markdown; latex needs "
+                             "\\usepackage{booktabs})")
+    parser.add_argument(
+        "--metrics", default=",".join(tables.PAPER_METRICS), metavar="LIST",
+        help=f"comma-separated columns out of {', '.join(METRICS)}, or 'all' (default: the "
+             "paper's iae,ise,iate,isv)")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="write the table in every format, the trajectories (.npz), the "
+                             "figures (PNG) and a JSON record of the run into DIR")
+    parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=None,
+                        help="write figures into --out DIR (default: yes with --out)")
+    parser.add_argument("--compare-paper", action="store_true",
+                        help="print the paper's Table 1 beside ours, and why they differ")
+    parser.add_argument("--sac-model", type=Path, metavar="PATH",
+                        help=f"evaluate this SAC model too (default: {DEFAULT_MODEL_PATH.name} "
+                             "if shipped in agents/models)")
+    parser.add_argument("--resume", action="store_true",
+                        help="finish the interrupted run in --out DIR: the episodes of its "
+                             "episodes.jsonl are not run again")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the run in --out DIR (its files are removed first)")
+    parser.add_argument("--executor", choices=("local", "dask", "dask-local"), default="local",
+                        help="where batches of episodes run: local processes (--workers), a "
+                             "Dask cluster (--scheduler), or a Dask LocalCluster of --workers "
+                             "processes (the dist extra)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="the Dask scheduler of --executor dask, e.g. tcp://host:8786")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bar and no messages on stderr")
+    eval_options.add_gain_options(parser)
+    return parser
+
+
+def _unlike_paper(study: Sequence[tuple[Scenario, int]], monte_carlo: bool) -> str | None:
+    """What the run was if not one of the paper's scenarios (for :func:`tables.compare_paper`)."""
+    if monte_carlo:
+        return f"a Monte Carlo study of {len(study)} randomized scenarios"
+    scenario = study[0][0]
+    if any(scenario == scenarios.get(name) for name in PAPER_SCENARIOS):
+        return None
+    faults = len(scenario.faults)
+    return (f"scenario {scenario.name!r}, {scenario.duration:g} s, "
+            f"{faults or 'no'} fault{'' if faults == 1 else 's'}")
+
+
+def _compare_paper(summaries: Sequence[summary.ControllerSummary], metrics: Sequence[str],
+                   study: Sequence[tuple[Scenario, int]], args: argparse.Namespace) -> str:
+    """The ``--compare-paper`` text, with a warning when the run is not the paper's scenario."""
+    return tables.compare_paper(summaries, metrics,
+                                _unlike_paper(study, args.episodes is not None))
+
+
+@contextlib.contextmanager
+def _compile_notice(say: TextIO | None) -> Iterator[None]:
+    """Within the block, numba's first compilation says so in one line on ``say``, and the
+    end of the block how long it took; loading compiled code from numba's cache says nothing.
+
+    numba signals ``"numba:compile"`` only when it compiles (its event API), so a warm cache
+    is detected exactly, at no cost.
+    """
+    if say is None or not jit.NUMBA_AVAILABLE:
+        yield
+        return
+    from numba.core import event
+
+    started: list[float] = []
+
+    class Notice(event.Listener):
+        def on_start(self, _: event.Event) -> None:
+            if not started:
+                started.append(time.perf_counter())
+                print("puma-eval: compiling numba kernels (first run only)...", file=say,
+                      flush=True)
+
+        def on_end(self, _: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", Notice()):
+        yield
+    if started:
+        print(f"puma-eval: compiled in {time.perf_counter() - started[0]:.0f} s; later runs "
+              "load them from numba's cache", file=say)
+
+
+def _compile_kernels(study: Sequence[tuple[Scenario, int]], controllers: Sequence[str],
+                     policy_kwargs: dict[str, dict[str, Any]], say: TextIO | None) -> None:
+    """Compile the numba kernels of the simulator and the controllers before the runs start.
+
+    Runs every controller for two steps of the first scenario through :func:`run_tasks`, the
+    code path of the study itself, in this process and under :func:`_compile_notice`; worker
+    processes then start from compiled kernels or a warm cache, and the progress bar of the
+    study does not wait on the compiler.
+    """
+    scenario, seed = study[0]
+    probe = [(scenario.truncated(2.0 * scenario.dt), seed)]
+    with _compile_notice(say):
+        run_tasks(montecarlo.tasks(controllers, probe, policy_kwargs=policy_kwargs,
+                                   keep_trajectories=True))
+
+
+def _record(argv: Sequence[str], args: argparse.Namespace, study: Sequence[tuple[Scenario, int]],
+            results: Sequence[EpisodeResult], summaries: Sequence[summary.ControllerSummary],
+            wall_time: float, interrupted: str | None) -> dict[str, Any]:
+    """Everything needed to reproduce and audit the run."""
+    return journal.record({
+        "command": shlex.join(["puma-eval", *argv]),
+        "seed": args.seed,
+        "episodes": len(study),
+        "workers": args.workers,
+        "executor": args.executor,
+        "monte_carlo": args.episodes is not None,
+        "interrupted": interrupted,
+        "controllers": [{"name": s.controller, "config": s.config} for s in summaries],
+        "scenarios": [{"episode": i, "env_seed": seed, "scenario": scenario.to_dict()}
+                      for i, (scenario, seed) in enumerate(study)],
+        "results": [{**r.to_dict(), "note": r.note} for r in results],
+        "summary": tables.to_dict(summaries, tuple(METRICS)),
+        "wall_time_s": wall_time,
+    })
+
+
+def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse.Namespace,
+                   study: Sequence[tuple[Scenario, int]], results: Sequence[EpisodeResult],
+                   summaries: Sequence[summary.ControllerSummary], metrics: Sequence[str],
+                   context: dict[str, Any], wall_time: float, interrupted: str | None) -> None:
+    """Write every file of ``--out DIR`` atomically, with a progress bar unless quiet."""
+    from evaluate.reporting.figures import (
+        figure_writers,  # matplotlib only when figures are written
+    )
+
+    def text(content: str) -> Callable[[Path], None]:
+        return lambda path: path.write_text(content, encoding="utf-8")
+
+    writers: dict[str, Callable[[Path], None]] = {
+        f"table.{suffix}": text(tables.render(summaries, fmt, metrics, context))
+        for fmt, suffix in TABLE_SUFFIXES.items()}
+    writers["table.mat"] = lambda path: matlab.save_table(summaries, path, metrics, context)
+    if args.compare_paper:
+        writers["compare_paper.md"] = text(_compare_paper(summaries, metrics, study, args))
+    trajectories = {r.controller: r.trajectory for r in results if r.trajectory is not None}
+    for name, trajectory in trajectories.items():
+        writers[f"trajectories/{name}.npz"] = trajectory.save
+        writers[f"trajectories/{name}.mat"] = partial(matlab.save_trajectory, trajectory)
+    if figures:
+        writers.update({f"figures/{name}": write for name, write in
+                        figure_writers(trajectories, summaries, metrics).items()})
+    writers["record.json"] = text(json.dumps(
+        _record(argv, args, study, results, summaries, wall_time, interrupted), indent=2,
+        allow_nan=False) + "\n")
+    journal.write_files(out, writers, quiet=args.quiet)
+
+
+@contextlib.contextmanager
+def _executor(args: argparse.Namespace) -> Iterator[Any]:
+    """The executor of ``--executor``: None (local processes), a Dask cluster's."""
+    if args.executor == "local":
+        yield None
+        return
+    try:
+        import distributed
+    except ImportError:
+        raise SystemExit("puma-eval: --executor dask needs Dask distributed: "
+                         'pip install "puma-faulty[dist]"') from None
+    if args.executor == "dask":
+        with distributed.Client(args.scheduler) as client:
+            yield client.get_executor()
+        return
+    with distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1,
+                                  processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        yield client.get_executor()
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside the study's own handling (while writing the outputs, say)."""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``puma-eval`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    Diverged and failed runs are reported in their rows; they do not change the status. An
+    interrupted study writes what it has and returns 130 (SIGINT) or 143 (SIGTERM); an
+    interrupt at any other moment stops at once with the same codes and no traceback (every
+    file of ``--out`` is written under a temporary name first, so none is left torn).
+    """
+    def terminate(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:
+        print("puma-eval: interrupted", file=sys.stderr)
+        return 143 if isinstance(exc, _Terminated) else 130
+    except StudyInterrupted as stop:  # while compiling, before the study and its --out began
+        print("puma-eval: interrupted before the study started", file=sys.stderr)
+        return 128 + stop.signal_number
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """:func:`main` itself."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    say = None if args.quiet else sys.stderr
+    for spec in args.imports:
+        eval_options.import_plugin(spec, parser)
+    metrics = tuple(METRICS) if args.metrics == "all" else tuple(eval_options.split(args.metrics))
+    if not metrics or set(metrics) - set(METRICS):
+        parser.error(f"--metrics {args.metrics!r}: choose from {list(METRICS)} or 'all'")
+    eval_options.check_arguments(args, parser, say)
+    if args.suite is not None:
+        return _run_suite(args, parser, argv, say)
+    figures = args.out is not None if args.figures is None else args.figures
+    if figures and args.out is None:
+        parser.error("--figures needs --out DIR")
+    if args.episodes is not None:
+        if args.scenario is not None:
+            parser.error("--episodes draws its scenarios from scenarios.randomized; "
+                         "leave out --scenario")
+        study = montecarlo.sample_scenarios(args.seed, args.episodes, duration=args.duration)
+        scenario_label = "randomized"
+    else:
+        scenario = eval_options.load_scenario(args.scenario or "paper", parser)
+        if args.duration is not None:
+            scenario = scenario.truncated(args.duration)
+        study = [(scenario, args.seed)]
+        scenario_label = scenario.name
+    controllers, policy_kwargs = eval_options.controllers(args, parser, say)
+    gains, _, _ = eval_options.gain_kwargs(args.gains, args.overrides, parser, controllers, say)
+    for name, own in gains.items():
+        policy_kwargs[name] = {**policy_kwargs.get(name, {}), **own}
+    _compile_kernels(study, controllers, policy_kwargs, say)
+
+    tasks = montecarlo.tasks(controllers, study, policy_kwargs=policy_kwargs,
+                             keep_trajectories=args.out is not None and args.episodes is None,
+                             imports=args.imports)
+    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    if interrupted is not None:
+        figures = False  # out fast: the tables and the record only; --resume draws them
+        if not results:
+            return status
+    summaries = summary.summarize(results, controllers)
+    context = {"scenario": scenario_label, "seed": args.seed, "episodes": len(study)}
+    if interrupted is not None:
+        context["interrupted"] = interrupted
+
+    print(tables.render(summaries, args.format, metrics, context), end="")
+    # Prose goes to stdout beside a markdown table, to stderr beside a machine format.
+    prose = sys.stdout if args.format == "markdown" else say
+    if prose is not None:
+        if PROPOSED in controllers:
+            print("\n" + tables.rank_statement(summaries, PROPOSED, metrics), file=prose)
+        if args.compare_paper:
+            print("\n" + _compare_paper(summaries, metrics, study, args), end="", file=prose)
+    if args.out is not None:
+        _write_outputs(args.out, figures, argv, args, study, results, summaries, metrics,
+                       context, wall_time, interrupted)
+    _say_done(say, args, f"{len(controllers)} controller(s) x {len(study)} episode(s)",
+              wall_time)
+    return status
+
+
+def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.ArgumentParser,
+               argv: Sequence[str]) -> tuple[list[EpisodeResult], float, str | None, int]:
+    """Claim ``--out DIR`` (its journal), run the tasks; returns the results (those finished,
+    if interrupted), the wall time, what was interrupted (or None) and the exit status."""
+    claimed = None
+    if args.out is not None:
+        try:
+            claimed = journal.claim(args.out, tasks, shlex.join(["puma-eval", *argv]),
+                                    resume=args.resume, overwrite=args.overwrite)
+        except journal.OutputError as exc:
+            parser.error(str(exc))
+    start = time.perf_counter()
+    try:
+        with _executor(args) as executor:
+            results = run_tasks(tasks, workers=args.workers, progress=not args.quiet,
+                                executor=executor, journal=claimed)
+    except StudyInterrupted as stop:
+        results = [r for r in stop.results if r is not None]
+        print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
+              file=sys.stderr)
+        return (results, time.perf_counter() - start,
+                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number)
+    return results, time.perf_counter() - start, None, 0
+
+
+def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time: float) -> None:
+    if say is not None:
+        where = f"; outputs in {args.out}" if args.out is not None else ""
+        print(f"puma-eval: {what} in {wall_time:.1f} s{where}", file=say)
+
+
+def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
+               say: TextIO | None) -> int:
+    """``--suite NAME``: every episode of the suite for every row (controller x gain set),
+    scored and printed as one leaderboard (:mod:`evaluate.studies.leaderboard`); ``--out DIR`` adds
+    ``leaderboard.json`` and ``leaderboard.md``. An interrupted run writes no leaderboard
+    (every score needs every episode): ``--resume`` finishes it."""
+    suite = suites.load(args.suite)
+    episodes = suite.episodes()
+    if args.duration is not None:
+        episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
+    controllers, policy_kwargs = eval_options.controllers(args, parser, say)
+    rows = eval_options.gain_rows(args, parser, controllers, policy_kwargs, say)
+    _compile_kernels([(s, seed) for _, s, seed in episodes[:1]], controllers, policy_kwargs,
+                     say)
+    tasks = leaderboard.suite_tasks(episodes, rows, imports=args.imports)
+    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    if interrupted is not None:
+        return status
+    versions = journal.versions()
+    run = {"command": shlex.join(["puma-eval", *argv]),
+           "package": {"name": "puma-faulty", "version": versions.get("puma-faulty", "unknown"),
+                       "git_commit": journal.git_commit(), "versions": versions},
+           "wall_time_s": wall_time}
+    info = {"name": suite.name, "version": suite.version, "sha256": suite.checksum(),
+            "complete": args.duration is None, "duration_s": args.duration}
+    configs = [results[r].config for r in range(len(rows))]
+    board = leaderboard.document(info, rows, configs, episodes, results, run=run)
+    text = leaderboard.markdown(board)
+    as_json = json.dumps(board, indent=1, allow_nan=False) + "\n"
+    print(text if args.format == "markdown" else as_json, end="")
+    if args.out is not None:
+        journal.write_files(args.out, {
+            "leaderboard.json": lambda path: path.write_text(as_json, encoding="utf-8"),
+            "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8")},
+            quiet=args.quiet)
+    _say_done(say, args, f"{len(rows)} row(s) x {len(episodes)} episode(s) of {suite.name}",
+              wall_time)
+    return status

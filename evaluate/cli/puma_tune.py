@@ -1,0 +1,205 @@
+"""``puma-tune``'s command line: parse, run the studies, select, score and write the outputs.
+
+With ``--out DIR`` it writes the gain file (``NAME.json``, an :class:`agents.gain_sets.GainSet`),
+the record (``record.json``), the report (``report.md``) and, for a multi-objective study, the
+Pareto figure (``pareto.png``); ``--trials-only`` only runs trials (a worker joining a study).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import json
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from agents.gain_sets import GainSet
+from agents.registry import available, import_plugins
+from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
+from evaluate.studies.tuning.objective import (EFFORT_DESCRIPTION, ENCODER_NOISE, NOMINAL_BOUND,
+                                               NOMINAL_SETTLE_TIME, OBJECTIVE_DESCRIPTION,
+                                               ScenarioSets, scenario_sets)
+from evaluate.studies.tuning.report import pareto_figure, report_markdown
+from evaluate.studies.tuning.selection import VALIDATION_CANDIDATES, publication_tables, select
+from evaluate.studies.tuning.space import search_space
+from evaluate.studies.tuning.study import (DEFAULT_BATCH_TRIALS, OptimizationLog, open_storage,
+                                           open_study, optimize)
+
+__all__ = ["DEFAULT_CONTROLLERS", "build_parser", "main"]
+
+#: Controllers tuned by default: the classical ones of the benchmark's table.
+DEFAULT_CONTROLLERS = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``puma-tune``."""
+    parser = argparse.ArgumentParser(
+        prog="puma-tune",
+        description="Tune every controller with one optimizer (Optuna TPE) and one budget; "
+                    "select on a validation set, report on a test set.",
+        epilog="Objective, penalties, scenario sets and noise: docs/tuning.md.")
+    parser.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), metavar="LIST",
+                        help="comma-separated registered controllers with a search space "
+                             f"(default: {','.join(DEFAULT_CONTROLLERS)})")
+    parser.add_argument("--import", dest="imports", action="append", default=[],
+                        metavar="MODULE|FILE.py",
+                        help="import a module or Python file first (your own registered "
+                             "controller with a search space); repeatable")
+    parser.add_argument("--trials", type=int, default=100, metavar="N",
+                        help="trials per controller, trial 0 being the defaults (default 100)")
+    parser.add_argument("--train-episodes", type=int, default=16, metavar="K",
+                        help="randomized training episodes per trial (default 16)")
+    parser.add_argument("--validation-episodes", type=int, default=32, metavar="N",
+                        help="validation episodes (default 32)")
+    parser.add_argument("--test-episodes", type=int, default=64, metavar="N",
+                        help="test episodes, each run noise-free and noisy (default 64)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the samplers and of the scenario sets (default 0)")
+    parser.add_argument("--batch-trials", type=int, default=DEFAULT_BATCH_TRIALS, metavar="B",
+                        help="trials asked per controller per batched round (default "
+                             f"{DEFAULT_BATCH_TRIALS})")
+    parser.add_argument("--noise", action="store_true",
+                        help="tune on measurements with encoder noise (q_std = "
+                             f"{ENCODER_NOISE.q_std:g} rad, qd_std = {ENCODER_NOISE.qd_std:g} "
+                             "rad/s)")
+    parser.add_argument("--multi-objective", action="store_true",
+                        help="minimise tracking and control effort (torque variation) "
+                             "together; draws the Pareto fronts")
+    parser.add_argument("--duration", type=float, metavar="SECONDS",
+                        help="cut every episode to this length (quick runs and tests)")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="write the gain file, the record, the report (and the Pareto "
+                             "figure) into DIR; the default storage lives there too")
+    parser.add_argument("--storage", metavar="URL|FILE",
+                        help="Optuna storage: a journal file (default DIR/studies.journal) or "
+                             "an RDB URL such as sqlite:///studies.db")
+    parser.add_argument("--study-name", metavar="NAME",
+                        help="studies are named NAME-<controller> and the gain file NAME.json "
+                             "(default: tuned, with -noisy and -pareto suffixes for those "
+                             "modes)")
+    parser.add_argument("--worker", type=int, default=0, metavar="K",
+                        help="give each process working on the same studies its own K, so "
+                             "their samplers differ (default 0)")
+    parser.add_argument("--trials-only", action="store_true",
+                        help="only run trials (a worker joining a study): no validation, "
+                             "test or report")
+    parser.add_argument("--quiet", action="store_true", help="no messages on stderr")
+    return parser
+
+
+def _record(argv: Sequence[str], args: argparse.Namespace, study_name: str,
+            controllers: Sequence[str], sets: ScenarioSets, log: OptimizationLog,
+            wall: dict[str, float]) -> dict[str, Any]:
+    """The study record (``record.json``): command, versions, objective, penalty, constraint,
+    budget, search spaces, scenario sets, what the optimization did and the wall times."""
+    try:
+        version = importlib.metadata.version("puma-faulty")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    import optuna
+
+    return {"command": shlex.join(["puma-tune", *argv]), "study_name": study_name,
+            "seed": args.seed,
+            "package_version": version, "optuna_version": optuna.__version__,
+            "objective": OBJECTIVE_DESCRIPTION,
+            "effort": EFFORT_DESCRIPTION if args.multi_objective else None,
+            "penalty": {"lost_error_rad": LOST_ERROR, "lost_margin_s": LOST_MARGIN},
+            "constraint": {"nominal_bound_rad": NOMINAL_BOUND,
+                           "after_s": NOMINAL_SETTLE_TIME},
+            "budget": {"trials": args.trials, "train_episodes": args.train_episodes,
+                       "batch_trials": args.batch_trials,
+                       "validation_candidates": VALIDATION_CANDIDATES},
+            "search_space": {c: {name: asdict(t) for name, t in search_space(c).items()}
+                             for c in controllers},
+            "scenario_sets": sets.describe(), "optimization": asdict(log),
+            "wall_time_s": wall}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``puma-tune`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    say = None if args.quiet else sys.stderr
+    try:
+        import_plugins(args.imports)  # the same --import as puma-eval
+    except Exception as exc:  # noqa: BLE001 - any failure of the user's code is a usage error
+        parser.error(f"--import: {type(exc).__name__}: {exc}")
+    try:
+        import optuna
+    except ImportError:
+        parser.error("puma-tune needs Optuna: pip install -e \".[tune]\"")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    for controller in controllers:
+        if controller not in available():
+            parser.error(f"unknown controller {controller!r}; registered: {available()}")
+        try:
+            search_space(controller)
+        except ValueError as exc:
+            parser.error(str(exc))
+    for option in ("trials", "train_episodes", "validation_episodes", "test_episodes",
+                   "batch_trials"):
+        if getattr(args, option) < 1:
+            parser.error(f"--{option.replace('_', '-')} must be >= 1")
+    if args.out is None and args.storage is None:
+        parser.error("give --out DIR (the storage defaults to DIR/studies.journal) or --storage")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    storage = open_storage(args.storage or args.out / "studies.journal")
+    prefix = args.study_name or "tuned" + ("-noisy" if args.noise else "") + (
+        "-pareto" if args.multi_objective else "")
+
+    total_start = time.perf_counter()
+    sets = scenario_sets(args.seed, args.train_episodes, args.validation_episodes,
+                         args.test_episodes, noise=ENCODER_NOISE if args.noise else None,
+                         duration=args.duration)
+    try:
+        studies = {c: open_study(c, storage, sets, prefix=prefix,
+                                 multi_objective=args.multi_objective) for c in controllers}
+    except ValueError as exc:
+        parser.error(str(exc))
+    log = optimize(studies, sets, trials=args.trials, seed=args.seed,
+                   batch_trials=args.batch_trials, worker=args.worker,
+                   multi_objective=args.multi_objective, say=say)
+    if args.trials_only or args.out is None:
+        if say is not None:
+            print(f"puma-tune: {log.trials} trials in {log.wall_time_s:.1f} s", file=say)
+        return 0
+    start = time.perf_counter()
+    selections = select(studies, sets)
+    validation_time = time.perf_counter() - start
+    start = time.perf_counter()
+    tables = publication_tables(selections, sets)
+    wall = {"optimization": log.wall_time_s, "validation": validation_time,
+            "test": time.perf_counter() - start}
+    wall["total"] = time.perf_counter() - total_start
+    record = _record(argv, args, prefix, controllers, sets, log, wall)
+    figure = None
+    if args.multi_objective:
+        figure = "pareto.png"
+        pareto_figure(studies).savefig(args.out / figure, dpi=130)
+    GainSet(name=prefix, controllers={c: s.gains for c, s in selections.items()}, metadata={
+        "description": f"Gains selected by puma-tune ({prefix}): see docs/tuning.md",
+        "study": {k: record[k] for k in ("command", "seed", "package_version", "objective",
+                                         "penalty", "constraint", "budget", "search_space",
+                                         "scenario_sets")},
+    }).save(args.out / f"{prefix}.json")
+    record["selections"] = {c: asdict(s) for c, s in selections.items()}
+    record["tables"] = [t.to_dict() for t in tables]
+    (args.out / "record.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n",
+                                          encoding="utf-8")
+    report = report_markdown(record, selections, tables, figure)
+    (args.out / "report.md").write_text(report, encoding="utf-8")
+    print(report)
+    if say is not None:
+        print(f"puma-tune: done in {wall['total']:.0f} s; outputs in {args.out}", file=say)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,374 @@
+"""Run a study's episodes: batches on the vector env, in this process or on an executor, with
+every finished episode streamed to a journal.
+
+A study is a list of :class:`~evaluate.running.episode.EpisodeTask`. :func:`run_tasks` cuts it into
+batches (:func:`evaluate.running.lockstep.batches`: one control step and torque limit each), runs every
+batch in lockstep on the native vector env (:func:`evaluate.running.lockstep.run_batch`) and returns
+the results in task order. Every task carries what it needs (its scenario, seed, controller
+name, policy arguments, and the plugin modules that register the controller), so the results
+do not depend on where a batch runs: in this process, in local worker processes (fork, spawn
+or forkserver), or on any :class:`concurrent.futures.Executor` such as a Dask cluster's
+(``distributed.Client(...).get_executor()``). ``batched=False`` runs the per-episode reference
+path (:func:`evaluate.running.episode.run_task`), which gives the same numbers, more slowly.
+
+Nothing is lost:
+
+* with a ``journal`` file, each finished episode is appended to it as one JSON line and
+  flushed at once; a rerun with the same journal skips the episodes it holds (``resume``);
+* a worker process that dies (killed, out of memory) fails its batch's future; the batch is
+  retried once on a fresh pool, then split into its episodes, each retried alone; an episode
+  whose worker dies twice is reported as failed with the reason, and the study goes on;
+* SIGINT or SIGTERM stops the study: nothing more is submitted, queued batches are cancelled,
+  worker processes are stopped, and :class:`StudyInterrupted` carries the results so far.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from agents.registry import import_plugins
+from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
+from evaluate.running.lockstep import DEFAULT_BATCH_SIZE, batches, run_batch
+from puma_env.jit import NUMBA_AVAILABLE
+
+__all__ = ["RETRIES", "UNITS_PER_WORKER", "StudyInterrupted", "journal_path", "read_journal",
+           "run_tasks", "task_key"]
+
+#: Times a batch is submitted again after its worker died, before its episodes fail.
+RETRIES = 1
+#: Batches per worker when a study runs in parallel.
+UNITS_PER_WORKER = 4
+
+
+class StudyInterrupted(Exception):
+    """SIGINT or SIGTERM stopped :func:`run_tasks`.
+
+    Attributes
+    ----------
+    signal_number : int
+        The signal received.
+    results : list of EpisodeResult or None
+        Task order; None where the episode did not finish.
+    """
+
+    def __init__(self, signal_number: int, results: list[EpisodeResult | None]) -> None:
+        done = sum(r is not None for r in results)
+        super().__init__(f"interrupted by {signal.Signals(signal_number).name} after {done} "
+                         f"of {len(results)} episodes")
+        self.signal_number = signal_number
+        self.results = results
+
+
+def task_key(task: EpisodeTask) -> str:
+    """What identifies a task in a journal: controller, policy arguments, episode, seed and
+    scenario (two studies with the same key ran the same episode)."""
+    return json.dumps([task.controller, task.policy_kwargs, task.episode, task.seed,
+                       task.scenario.to_dict()], sort_keys=True, default=str)
+
+
+def read_journal(path: str | os.PathLike[str]) -> dict[str, EpisodeResult]:
+    """Task key -> result of every complete line of a journal (a torn last line is ignored)."""
+    done: dict[str, EpisodeResult] = {}
+    try:
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut by a kill: that episode runs again
+                done[entry["task"]] = EpisodeResult.from_dict(entry["result"])
+    except FileNotFoundError:
+        pass
+    return done
+
+
+def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool = False,
+              batched: bool | None = None, batch_size: int = DEFAULT_BATCH_SIZE,
+              executor: Executor | None = None,
+              journal: str | os.PathLike[str] | None = None,
+              on_result: Callable[[EpisodeResult], None] | None = None,
+              start_method: str | None = None) -> list[EpisodeResult]:
+    """Run every task; results in task order.
+
+    Parameters
+    ----------
+    tasks : sequence of EpisodeTask
+    workers : int
+        Local worker processes when no ``executor`` is given; 1 runs in this process (where
+        the compiled kernels of large batches use every core by themselves).
+    progress : bool
+        Show a tqdm progress bar on stderr.
+    batched : bool or None
+        Batches on the vector env (the default when numba is available) or the per-episode
+        path (the default without numba, where the vector env would run as plain Python).
+    batch_size : int
+        Largest batch. With several workers, batches are cut small enough that every worker
+        gets ``UNITS_PER_WORKER`` of them.
+    executor : concurrent.futures.Executor, optional
+        Where batches run, e.g. a Dask client's ``get_executor()``; overrides ``workers``.
+        It is used, not shut down.
+    journal : path, optional
+        JSON-lines file: episodes already in it are not run again, every new one is
+        appended as it finishes.
+    on_result : callable, optional
+        Called with each newly finished result.
+    start_method : {"fork", "spawn", "forkserver"} or None
+        How local worker processes start (the platform's default when None).
+
+    Returns
+    -------
+    list of EpisodeResult
+
+    Raises
+    ------
+    StudyInterrupted
+        On SIGINT or SIGTERM, with the results so far (all of them already in the journal).
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    batched = NUMBA_AVAILABLE if batched is None else batched
+    results: list[EpisodeResult | None] = [None] * len(tasks)
+    keys = [task_key(t) for t in tasks] if journal is not None else []
+    if journal is not None:
+        done = read_journal(journal)
+        for i, key in enumerate(keys):
+            results[i] = done.get(key)
+    pending = [i for i, r in enumerate(results) if r is None]
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(pending),
+               desc="episodes x controllers", unit="run", file=sys.stderr, disable=not progress)
+    sink = _open_journal(journal) if journal is not None else None
+
+    def collect(index: int, result: EpisodeResult) -> None:
+        results[index] = result
+        if sink is not None:
+            sink.write(json.dumps({"task": keys[index], "result": result.to_dict()},
+                                  allow_nan=False) + "\n")
+            sink.flush()
+        if on_result is not None:
+            on_result(result)
+        bar.set_postfix_str(f"{result.controller} ep {result.episode}: {result.status}",
+                            refresh=False)
+        bar.update()
+
+    parallel = executor is not None or workers > 1
+    size = batch_size
+    if parallel and batched:  # a few batches per worker: balanced, and streamed as they end
+        size = min(batch_size, max(1, -(-len(pending) // (UNITS_PER_WORKER * workers))))
+    sub = [tasks[i] for i in pending]
+    units = [[pending[k] for k in unit] for unit in batches(sub, size)] if batched else [
+        [i] for i in pending]
+    try:
+        with bar, _signals_raise() as stop:
+            if not parallel:
+                for unit in units:
+                    _run_unit([tasks[i] for i in unit], batched,
+                              on_result=lambda k, r, unit=unit: collect(unit[k], r),
+                              stopping=stop.requested)
+                    stop.check(results)
+            else:
+                respawn = None if executor is not None else (
+                    lambda: _local_pool(workers, start_method))
+                _run_parallel(units, tasks, batched, executor or respawn(), respawn, collect,
+                              stop, results)
+    finally:
+        if sink is not None:
+            sink.close()
+    return results  # type: ignore[return-value]
+
+
+def _open_journal(path: str | os.PathLike[str]) -> Any:
+    """The journal opened for appending, a torn last line (from a kill) cut off first."""
+    with open(path, "ab+") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        if size:
+            fh.seek(max(0, size - 65536))
+            tail = fh.read()
+            if not tail.endswith(b"\n"):
+                cut = tail.rfind(b"\n")
+                fh.truncate(size - len(tail) + cut + 1 if cut >= 0 else
+                            (0 if size <= 65536 else size))
+    return open(path, "a", encoding="utf-8")
+
+
+def _run_unit(tasks: Sequence[EpisodeTask], batched: bool,
+              on_result: Callable[[int, EpisodeResult], None] | None = None,
+              stopping: Callable[[], bool] | None = None) -> list[EpisodeResult | None]:
+    """One unit of work, where it runs: import the tasks' plugins, run them (until
+    ``stopping()`` is True, if given)."""
+    import_plugins(sorted({spec for t in tasks for spec in t.imports}))
+    if batched:
+        return run_batch(tasks, on_result=on_result, stopping=stopping)
+    out: list[EpisodeResult | None] = []
+    for k, task in enumerate(tasks):
+        if stopping is not None and stopping():
+            break
+        out.append(run_task(task))
+        if on_result is not None:
+            on_result(k, out[-1])
+    return out
+
+
+def _run_parallel(units: list[list[int]], tasks: Sequence[EpisodeTask], batched: bool,
+                  pool: Executor, respawn: Callable[[], ProcessPoolExecutor] | None,
+                  collect: Callable[[int, EpisodeResult], None], stop: "_Stop",
+                  results: list[EpisodeResult | None]) -> None:
+    """Submit the units to ``pool``, collect them as they finish, retry after a lost worker.
+
+    A dead worker breaks a local pool and every unit in flight with it, so the culprit is not
+    known: the units in flight become suspects, which then run one at a time on a fresh pool;
+    a suspect that breaks the pool alone is charged an attempt. After ``RETRIES`` retries a
+    batch is split into its episodes (suspects too), and an episode that still kills its
+    worker fails with the reason. ``respawn`` makes a fresh local pool when ``pool`` is ours
+    (then it is stopped at the end); None for a caller's executor, which is left running.
+    """
+    queue = deque(range(len(units)))
+    suspects: set[int] = set()
+    attempts = {k: 0 for k in queue}
+    futures: dict[Future, int] = {}
+
+    def submit_ready() -> None:
+        while queue:
+            alone = queue[0] in suspects
+            if futures and (alone or any(k in suspects for k in futures.values())):
+                return
+            k = queue.popleft()
+            futures[pool.submit(_run_unit, [tasks[i] for i in units[k]], batched)] = k
+            if alone:
+                return
+
+    def give_up(k: int, exc: BaseException) -> None:
+        if len(units[k]) > 1:
+            for i in units[k]:
+                units.append([i])
+                attempts[len(units) - 1] = 0
+                suspects.add(len(units) - 1)
+                queue.appendleft(len(units) - 1)
+            return
+        reason = f"worker died twice ({type(exc).__name__}: {exc})"
+        i = units[k][0]
+        collect(i, EpisodeResult(tasks[i].controller, tasks[i].episode, "failed", None, 0.0,
+                                 error=reason))
+
+    try:
+        submit_ready()
+        while futures:
+            finished, _ = wait(list(futures), timeout=0.2, return_when=FIRST_COMPLETED)
+            stop.check(results)
+            broken: BaseException | None = None
+            for future in finished:
+                k = futures.pop(future)
+                try:
+                    unit_results = future.result()
+                except (BrokenProcessPool, OSError) as exc:
+                    broken = exc
+                    queue.appendleft(k)
+                    if not futures and len([f for f in finished if f is not future]) == 0:
+                        attempts[k] += 1  # it was alone: it is the culprit
+                    suspects.add(k)
+                    continue
+                except Exception as exc:  # noqa: BLE001 - a failure of the engine itself
+                    unit_results = [EpisodeResult(tasks[i].controller, tasks[i].episode,
+                                                  "failed", None, 0.0,
+                                                  error=f"{type(exc).__name__}: {exc}")
+                                    for i in units[k]]
+                suspects.discard(k)
+                for i, result in zip(units[k], unit_results):
+                    collect(i, result)
+            if broken is not None:
+                for k in futures.values():  # broken with the pool, the culprit unknown
+                    suspects.add(k)
+                    queue.appendleft(k)
+                futures.clear()
+                if respawn is not None:
+                    _stop_pool(pool)
+                    pool = respawn()
+                for k in [k for k in queue if attempts[k] > RETRIES]:
+                    queue.remove(k)
+                    give_up(k, broken)
+            submit_ready()
+    finally:
+        for future in futures:
+            future.cancel()
+        if respawn is not None:
+            _stop_pool(pool)
+
+
+def _local_pool(workers: int, context: Any = None) -> ProcessPoolExecutor:
+    """Worker processes that leave SIGINT to this one (which stops them itself); ``context``
+    a start method's name or a multiprocessing context."""
+    if isinstance(context, str):
+        context = multiprocessing.get_context(context)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_ignore_interrupts)
+
+
+def _ignore_interrupts() -> None:
+    """In a worker: SIGINT is for the parent, SIGTERM (from the parent) ends it at once,
+    whatever handler the parent had when it forked this process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what is queued and stop the pool's processes now (no orphans)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # no public API before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=5)
+
+
+class _Stop:
+    """The signal received, if any; :meth:`check` raises :class:`StudyInterrupted`."""
+
+    def __init__(self) -> None:
+        self.signal_number: int | None = None
+
+    def requested(self) -> bool:
+        return self.signal_number is not None
+
+    def check(self, results: list[EpisodeResult | None]) -> None:
+        if self.signal_number is not None:
+            raise StudyInterrupted(self.signal_number, results)
+
+
+@contextmanager
+def _signals_raise() -> Iterator[_Stop]:
+    """SIGINT and SIGTERM recorded (not raised mid-step) while the study runs, in the main
+    thread; elsewhere the process's handlers are left alone."""
+    stop = _Stop()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        stop.signal_number = signum
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+def journal_path(out: str | os.PathLike[str]) -> Path:
+    """The journal of a study written into the directory ``out``."""
+    return Path(out) / "episodes.jsonl"
