@@ -52,11 +52,11 @@ import numpy as np
 from agents.controller import Controller, sig, threads_for
 from agents.fuzzy import FuzzyBasis, FuzzyBasisConfig, TypeReduction
 from agents.gains import Gains, Tunable
-from agents.policies import DEFAULT_DT
 from agents.registry import register
 from puma_env.dynamics import ArmModel
 from puma_env.jit import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.observation import split_observation
+from puma_env.scenario import PlantLimits
 from puma_env.typing import FloatArray, Vector3
 from puma_env.validation import real, vector3
 
@@ -210,7 +210,7 @@ class AFT2FTSMC(Controller):
     gains: AFT2FTSMCGains
 
     def __init__(self, gains: AFT2FTSMCGains | dict[str, Any] | None = None,
-                 dt: float = DEFAULT_DT, model: ArmModel | None = None, *,
+                 limits: PlantLimits | None = None, model: ArmModel | None = None, *,
                  num_arms: int = 1, backend: str = "auto") -> None:
         if isinstance(gains, dict):
             gains = AFT2FTSMCGains.from_dict(gains)
@@ -218,7 +218,7 @@ class AFT2FTSMC(Controller):
         self._basis = FuzzyBasis(config)
         self.n_rules = config.n_rules
         self.state_size = self.n_rules + 1
-        super().__init__(gains, dt=dt, model=model, num_arms=num_arms, backend=backend)
+        super().__init__(gains, limits=limits, model=model, num_arms=num_arms, backend=backend)
 
     @property
     def theta(self) -> FloatArray:

@@ -18,12 +18,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from agents.gains import Gains
-from agents.policies import DEFAULT_DT, BatchedPolicy
+from agents.policies import BatchedPolicy
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.jit import NUMBA_AVAILABLE, PARALLEL_MIN_ROWS, run_in_blocks
 from puma_env.observation import split_observation
+from puma_env.scenario import PlantLimits
 from puma_env.typing import BoolArray, FloatArray
-from puma_env.validation import real
 
 __all__ = ["BACKENDS", "Controller", "Law", "sig", "threads_for"]
 
@@ -51,8 +51,10 @@ class Controller(BatchedPolicy):
     ----------
     gains : Gains or dict or None
         The controller's gains; defaults of its gains class when None.
-    dt : float
-        Control period (s), the env's step; used to integrate the controller's own states.
+    limits : PlantLimits or None
+        The plant's period (s), with which the law integrates its own states, and torque limit
+        (N m), from which a law derives its own limits (:meth:`limit_table`); the env's
+        defaults when None. The judge passes the scenario's (:attr:`Scenario.limits`).
     model : ArmModel or None
         Nominal model for model-based laws (the closed-form AKB model by default).
     num_arms : int
@@ -80,19 +82,19 @@ class Controller(BatchedPolicy):
     #: large batches gain from threads (:func:`puma_env.jit.run_in_blocks`).
     block_rows: ClassVar[int] = 2048
 
-    def __init__(self, gains: Gains | dict[str, Any] | None = None, dt: float = DEFAULT_DT,
-                 model: ArmModel | None = None, *, num_arms: int = 1,
-                 backend: str = "auto") -> None:
+    def __init__(self, gains: Gains | dict[str, Any] | None = None,
+                 limits: PlantLimits | None = None, model: ArmModel | None = None, *,
+                 num_arms: int = 1, backend: str = "auto") -> None:
         if isinstance(gains, dict):
             gains = self.gains_class.from_dict(gains)
         self.gains = gains if gains is not None else self.gains_class()
         if not isinstance(self.gains, self.gains_class):
             raise ValueError(f"{type(self).__name__} needs {self.gains_class.__name__}, "
                              f"got {type(self.gains).__name__}")
-        dt = real("dt", dt)
-        if dt <= 0.0:
-            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        self.dt = dt
+        if limits is not None and not isinstance(limits, PlantLimits):
+            raise TypeError(f"limits must be a PlantLimits, got {type(limits).__name__}")
+        self.limits = limits if limits is not None else PlantLimits()
+        self.dt = self.limits.dt
         self.model = model if model is not None else make_model("akb1986")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -103,10 +105,16 @@ class Controller(BatchedPolicy):
         self.reset() if num_arms == 1 else self.reset(num_arms)
 
     def gain_table(self) -> FloatArray:
-        """The rows ``gains[k]`` the law reads, shape (G, 3) (the gains, per joint, in the
-        law's order)."""
-        return np.array([getattr(self.gains, f.name) for f in fields(self.gains)],
+        """The rows ``gains[k]`` the law reads, shape (G + L, 3): the gains, per joint, in the
+        law's order, then the rows of :meth:`limit_table`."""
+        rows = np.array([getattr(self.gains, f.name) for f in fields(self.gains)],
                         dtype=np.float64).reshape(-1, 3)
+        return np.vstack([rows, self.limit_table()])
+
+    def limit_table(self) -> FloatArray:
+        """The law's own limits, derived from :attr:`limits`, as rows after the gains, shape
+        (L, 3); none by default."""
+        return np.empty((0, 3))
 
     def _compiled_kernel(self, backend: str) -> Callable | None:
         """The compiled law for ``backend``, or None for the numpy path."""
@@ -148,8 +156,8 @@ class Controller(BatchedPolicy):
         return np.array(result, dtype=np.float64)
 
     def config(self) -> dict[str, Any]:
-        """Name, gains and period, for the evaluation record."""
-        return {"name": self.name, "dt": self.dt, "gains": self.gains.to_dict()}
+        """Name, the plant's limits it was built for and its gains, for the evaluation record."""
+        return {"name": self.name, **self.limits.to_dict(), "gains": self.gains.to_dict()}
 
 
 _CORES = os.cpu_count() or 1

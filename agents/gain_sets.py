@@ -16,7 +16,7 @@ Examples
 >>> "tuned" in available_gain_sets()
 True
 >>> sorted(load_gain_set("tuned").gains_for("pid"))
-['kd', 'ki', 'kp', 'torque_limit']
+['kd', 'ki', 'kp']
 """
 
 from __future__ import annotations

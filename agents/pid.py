@@ -30,8 +30,7 @@ import numpy as np
 from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
-from puma_env.scenario import DEFAULT_TORQUE_LIMIT
-from puma_env.typing import Vector3
+from puma_env.typing import FloatArray, Vector3
 
 __all__ = ["PID", "PIDGains", "pid_law"]
 
@@ -57,10 +56,9 @@ class PIDGains(PositiveJointGains):
     kp: Vector3 = (3840.0, 8880.0, 1440.0)  # N m/rad, 3 m omega^2
     ki: Vector3 = (25600.0, 59200.0, 9600.0)  # N m/(rad s), m omega^3
     kd: Vector3 = (192.0, 444.0, 72.0)  # N m s/rad, 3 m omega
-    torque_limit: Vector3 = DEFAULT_TORQUE_LIMIT  # N m, the saturation the anti-windup assumes
 
     #: The joint ratios are the inertias m_j of the pole placement: kept. Four decades each
-    #: way (K_i: six, since it scales as omega^3); the torque limit is the plant's, not tuned.
+    #: way (K_i: six, since it scales as omega^3).
     search_space: ClassVar = {"kp": Tunable(0.01, 100.0), "ki": Tunable(0.001, 1000.0),
                               "kd": Tunable(0.01, 100.0)}
 
@@ -68,7 +66,8 @@ class PIDGains(PositiveJointGains):
 def pid_law(e, ed, qdd_ref, state, gains, dt):
     """Torque of one joint, K_p e + K_i z + K_d e', and the integral's step (elementwise).
 
-    ``state[0]`` is z; it is frozen while the command winds up against the torque limit.
+    ``state[0]`` is z; it is frozen while the command winds up against the torque limit,
+    ``gains[3]`` (the plant's, :meth:`PID.limit_table`).
     """
     kp, ki, kd, limit = gains[0], gains[1], gains[2], gains[3]
     z = state[0]
@@ -98,3 +97,7 @@ class PID(Controller):
     gains_class = PIDGains
     law = staticmethod(pid_law)
     state_size = 1
+
+    def limit_table(self) -> FloatArray:
+        """The anti-windup threshold: the plant's torque limit (N m)."""
+        return np.array([self.limits.torque_limit])

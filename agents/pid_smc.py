@@ -28,8 +28,9 @@ Integral state: forward (rectangular) Euler with the controller's period, z_{k+1
 dt e_k after the command of step k; :meth:`PIDSMC.reset` sets z = 0.
 
 Anti-windup: conditional integration, as for :mod:`agents.pid`. Joint j's integral is frozen
-for a step when its commanded acceleration a_j is at or beyond ``accel_limit`` (where the
-torque M^ a + C^ q' + G^ saturates, with M^ a taken as its diagonal M_jj a_j at q(0)) *and*
+for a step when its commanded acceleration a_j is at or beyond the plant's torque limit over
+:data:`DESIGN_INERTIA` (where the torque M^ a + C^ q' + G^ saturates, with M^ a taken as its
+diagonal M_jj a_j at q(0)) *and*
 e_j has the sign of a_j: integrating would drive the command further out, since a grows with z
 (by K_i (K_lin + K_sw / phi) at s = 0). Without it, z integrates the error of every second the
 torque is saturated or the joint unactuated (a lock-in-place fault): after a 1.6 s lock of
@@ -48,9 +49,13 @@ import numpy as np
 from agents.controller import Controller
 from agents.gains import PositiveJointGains, Tunable
 from agents.registry import register
-from puma_env.typing import Vector3
+from puma_env.typing import FloatArray, Vector3
 
-__all__ = ["PIDSMC", "PIDSMCGains", "pid_smc_law"]
+__all__ = ["DESIGN_INERTIA", "PIDSMC", "PIDSMCGains", "pid_smc_law"]
+
+#: The nominal AKB inertia diagonal at the paper's q(0) = [-45, -130, 125] deg,
+#: M_jj = (3.19, 7.42, 1.16) kg m^2, rounded as for the PID gains (kg m^2).
+DESIGN_INERTIA = (3.2, 7.4, 1.2)
 
 
 @dataclass(frozen=True)
@@ -66,10 +71,9 @@ class PIDSMCGains(PositiveJointGains):
       about 10 rad/s^2, i.e. the weight of the PUMA 560's rated 2.5 kg payload on the
       lightest joint (about 10 N m on joint 3, M_33 = 1.16 kg m^2). Inside the layer the
       term acts as a gain K_sw / phi = 100 1/s on s, 10 times below the 1 kHz loop rate.
-    - ``accel_limit`` = (125, 54, 333) rad/s^2: the acceleration at which the command
-      saturates, the 400 N m torque limit over the nominal inertia diagonal at q(0),
-      M_jj = (3.19, 7.42, 1.16) kg m^2 rounded to (3.2, 7.4, 1.2) as for the PID gains. The
-      anti-windup freezes z beyond it (module docstring).
+
+    The anti-windup threshold is not a gain: it is derived from the plant's torque limit
+    (:meth:`PIDSMC.limit_table`).
     """
 
     kp: Vector3 = (40.0, 40.0, 40.0)  # 1/s, 2 omega
@@ -77,7 +81,6 @@ class PIDSMCGains(PositiveJointGains):
     k_lin: Vector3 = (20.0, 20.0, 20.0)  # 1/s, exponential reaching rate
     k_sw: Vector3 = (10.0, 10.0, 10.0)  # rad/s^2, switching gain
     phi: Vector3 = (0.1, 0.1, 0.1)  # rad/s, boundary-layer width of tanh(s / phi)
-    accel_limit: Vector3 = (125.0, 54.0, 333.0)  # rad/s^2, 400 N m / (3.2, 7.4, 1.2) kg m^2
 
     #: One multiplier per gain (acceleration units through M^, equal on every joint). K_sw
     #: up to 1e4 rad/s^2 covers the largest randomized bias (250 N m) on joint 3.
@@ -91,7 +94,7 @@ def pid_smc_law(e, ed, qdd_ref, state, gains, dt):
 
     ``state[0]`` is z; s = e' + K_p e + K_i z, and the acceleration
     a = q_d'' + K_p e' + K_i e + K_lin s + K_sw tanh(s / phi). z is frozen while a winds up
-    beyond ``accel_limit``, the acceleration at which the command saturates.
+    beyond ``gains[5]``, the acceleration at which the command saturates.
     """
     kp, ki, k_lin, k_sw, phi = gains[0], gains[1], gains[2], gains[3], gains[4]
     accel_limit = gains[5]
@@ -123,3 +126,8 @@ class PIDSMC(Controller):
     law = staticmethod(pid_smc_law)
     model_based = True
     state_size = 1
+
+    def limit_table(self) -> FloatArray:
+        """The anti-windup threshold: the acceleration at which the command saturates, the
+        plant's torque limit over :data:`DESIGN_INERTIA` (rad/s^2; (125, 54.1, 333) at 400 N m)."""
+        return np.array([np.asarray(self.limits.torque_limit) / np.asarray(DESIGN_INERTIA)])

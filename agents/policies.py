@@ -1,7 +1,8 @@
 """The policy protocols every controller satisfies, and the batched policy base class.
 
 A controller sees only the observation (measured q, q' and the reference; see
-:mod:`puma_env.observation`) and its own clock ``dt``; it never reads the env's ``info``.
+:mod:`puma_env.observation`) and the plant's limits it was built for (:class:`puma_env.scenario.PlantLimits`: the period and
+the torque limit); it never reads the env's ``info``.
 
 Batched at heart
 ----------------
@@ -28,9 +29,8 @@ from numpy.typing import ArrayLike
 from puma_env.observation import OBS_SIZE
 from puma_env.typing import BoolArray, FloatArray
 
-__all__ = ["DEFAULT_DT", "GROUPS", "BatchPolicy", "BatchedPolicy", "Policy", "is_batched"]
+__all__ = ["GROUPS", "BatchPolicy", "BatchedPolicy", "Policy", "is_batched"]
 
-DEFAULT_DT = 1e-3  # s, the env's default step
 #: Kinds of controller (:attr:`BatchedPolicy.group`).
 GROUPS = ("classical", "ablation", "learned")
 

@@ -16,8 +16,9 @@ from typing import Any, Callable, NamedTuple, TypeVar
 
 from agents.controller import Controller
 from agents.gains import Gains
-from agents.policies import DEFAULT_DT, BatchedPolicy, is_batched
+from agents.policies import BatchedPolicy, is_batched
 from puma_env.dynamics import ArmModel
+from puma_env.scenario import PlantLimits
 
 __all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "make",
            "presentation", "register"]
@@ -125,7 +126,7 @@ def _is_controller(name: str) -> bool:
     return isinstance(factory, type) and issubclass(factory, Controller)
 
 
-def make(name: str, *, dt: float = DEFAULT_DT, model: ArmModel | None = None,
+def make(name: str, *, limits: PlantLimits | None = None, model: ArmModel | None = None,
          num_arms: int = 1, gains: str | Path | None = None, **kwargs: Any) -> Any:
     """Build a policy by name, with gains given as keyword arguments.
 
@@ -133,8 +134,9 @@ def make(name: str, *, dt: float = DEFAULT_DT, model: ArmModel | None = None,
     ----------
     name : str
         A registered name (:func:`available`).
-    dt : float
-        Control period (s).
+    limits : PlantLimits or None
+        The plant's period and torque limit, from which the policy derives its own (the
+        scenario's :attr:`~puma_env.scenario.Scenario.limits`; the env's defaults when None).
     model : ArmModel or None
         Nominal model of model-based laws.
     num_arms : int
@@ -164,10 +166,10 @@ def make(name: str, *, dt: float = DEFAULT_DT, model: ArmModel | None = None,
     factory = _REGISTRY[name]
     if isinstance(factory, type) and issubclass(factory, Controller):
         backend = kwargs.pop("backend", "auto")
-        policy = factory(factory.gains_class.from_dict(kwargs), dt=dt, model=model,
+        policy = factory(factory.gains_class.from_dict(kwargs), limits=limits, model=model,
                          backend=backend)
     else:
-        policy = factory(dt=dt, model=model, **kwargs)
+        policy = factory(limits=limits, model=model, **kwargs)
     if num_arms != 1:
         if not is_batched(policy):
             raise ValueError(f"{name!r} has no batched form; it serves one arm")

@@ -18,7 +18,7 @@ from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
                                   OBS_SIZE)
 from puma_env.plant import arm_derivative
-from puma_env.scenario import Scenario
+from puma_env.scenario import PlantLimits, Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
@@ -268,6 +268,12 @@ class PumaFaultyEnv(gym.Env):
         self.scenario = scenario
         self._wrist_path: list[FloatArray] = []
         return out[0]
+
+    @property
+    def limits(self) -> PlantLimits:
+        """The period and torque limit of the current scenario: what a controller of this env is
+        built with (``agents.registry.make(name, limits=env.unwrapped.limits)``)."""
+        return self.scenario.limits
 
     @property
     def time(self) -> float:

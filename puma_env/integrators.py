@@ -9,7 +9,6 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from puma_env.typing import FloatArray
 
@@ -36,6 +35,8 @@ def solve_ivp_step(deriv: Derivative, t: float, x: FloatArray, dt: float, *,
 
     Slow (a few ms a step); for checking the fixed-step integrator, not for training.
     """
+    from scipy.integrate import solve_ivp  # a reference only: not imported with the env
+
     shape = x.shape
     sol = solve_ivp(lambda tt, y: deriv(tt, y.reshape(shape)).ravel(), (t, t + dt), x.ravel(),
                     method="DOP853", rtol=rtol, atol=atol)

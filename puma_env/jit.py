@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 try:  # numba is a dependency, but optional at run time
     import numba
-except ImportError:  # pragma: no cover - exercised in a subprocess by tests/test_fast.py
+except ImportError:  # pragma: no cover - exercised in a subprocess by tests/test_compiled_vs_reference.py
     numba = None
 
 __all__ = ["MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "PARALLEL_MIN_ROWS", "SOURCE_DIGEST",

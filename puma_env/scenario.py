@@ -31,11 +31,42 @@ JOINT_RANGES_DEG = ((-160.0, 160.0), (-225.0, 45.0), (-45.0, 225.0))
 #: The actuators' saturation unless a scenario says otherwise (N m); our choice, the reasons in
 #: docs/paper-scenario.md.
 DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
+#: The env's control period unless a scenario says otherwise (s).
+DEFAULT_DT = 1e-3
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
 
-__all__ = ["DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG", "MAX_ENCODER_RESOLUTION",
-           "MAX_STEPS", "Scenario"]
+__all__ = ["DEFAULT_DT", "DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG",
+           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "PlantLimits", "Scenario"]
+
+
+@dataclass(frozen=True)
+class PlantLimits:
+    """What a controller's design may know of the plant: its period and its torque limit.
+
+    The judge and the env hand these to every controller (:func:`agents.registry.make`,
+    :attr:`puma_env.env.PumaFaultyEnv.limits`), and a law derives its own limits from them (an
+    anti-windup threshold, an action bound); nothing else of the scenario reaches a controller.
+
+    Attributes
+    ----------
+    dt : float
+        Control period (s), the env's step.
+    torque_limit : tuple of 3 floats
+        The saturation of each joint's command (N m).
+    """
+
+    dt: float = DEFAULT_DT
+    torque_limit: Vector3 = DEFAULT_TORQUE_LIMIT
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dt", validation.real("dt", self.dt, *DT_RANGE, unit="s"))
+        object.__setattr__(self, "torque_limit", validation.vector3(
+            "torque_limit", self.torque_limit, 0.0, MAX_TORQUE, open_low=True, unit="N m"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"dt": ..., "torque_limit": [...]}``, for a policy's recorded config."""
+        return {"dt": self.dt, "torque_limit": list(self.torque_limit)}
 
 
 def _joint_angles(path: str, value: Any) -> Vector3:
@@ -109,7 +140,7 @@ class Scenario:
     q_final: Vector3 = (0.0, 0.0, 0.0)
     t_final: float = 5.0
     duration: float = 10.0
-    dt: float = 1e-3
+    dt: float = DEFAULT_DT
     torque_limit: Vector3 = DEFAULT_TORQUE_LIMIT
     faults: tuple[ActuatorFault, ...] = ()
     payload: PayloadSchedule = field(default_factory=PayloadSchedule)
@@ -156,6 +187,11 @@ class Scenario:
     def num_steps(self) -> int:
         """Number of control steps in an episode."""
         return int(round(self.duration / self.dt))
+
+    @property
+    def limits(self) -> PlantLimits:
+        """The period and torque limit a controller of this scenario is built with."""
+        return PlantLimits(dt=self.dt, torque_limit=self.torque_limit)
 
     @property
     def reference(self) -> CycloidalReference:

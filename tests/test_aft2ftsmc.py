@@ -8,13 +8,14 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
-from agents.controller import sig
 
 import agents
 import puma_env  # noqa: F401  (registers PumaFaulty-v0)
 from agents.aft2ftsmc import AFT1FTSMC, AFT2FTSMC, AFT1FTSMCGains, AFT2FTSMCGains
+from agents.controller import sig
 from agents.fuzzy import FuzzyBasis
 from puma_env.observation import build_observation
+from puma_env.scenario import PlantLimits
 
 DT = 1e-3
 
@@ -132,7 +133,7 @@ def test_two_steps_match_the_exact_leakage_solution_of_eq_24_26():
     # Large leakages, so that exp(-sigma dt) differs visibly from Euler's 1 - sigma dt.
     g = AFT2FTSMCGains(sigma1=(50.0, 100.0, 200.0), sigma2=(30.0, 60.0, 90.0),
                        chi=(0.1, 0.2, 0.3), eta=(20.0, 30.0, 40.0))
-    ctrl = AFT2FTSMC(g, dt=DT)
+    ctrl = AFT2FTSMC(g, limits=PlantLimits(dt=DT))
     theta, eps_hat = np.zeros((3, 25)), np.zeros(3)
     steps = [([0.01, -0.02, 0.004], [0.1, 0.05, -0.3]), ([0.012, -0.018, 0.0], [0.08, 0.0, -0.2])]
     for e, de in steps:
@@ -145,7 +146,7 @@ def test_two_steps_match_the_exact_leakage_solution_of_eq_24_26():
 
 def test_zero_leakage_is_the_plain_integral_of_eq_24_26():
     g = AFT2FTSMCGains(sigma1=0.0, sigma2=0.0)
-    ctrl = AFT2FTSMC(g, dt=DT)
+    ctrl = AFT2FTSMC(g, limits=PlantLimits(dt=DT))
     e, de = np.array([0.01, -0.02, 0.004]), np.array([0.1, 0.05, -0.3])
     ctrl.act(_obs(e, de))
     s = de + 10.0 * e + 2.0 * sig(e, 3 / 5)  # eq. (9) with the default lambda, beta, m1/n1

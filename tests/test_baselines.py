@@ -12,17 +12,18 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
-from agents.controller import sig
 
 import agents
 import puma_env  # noqa: F401  (registers PumaFaulty-v0)
+from agents.controller import sig
 from agents.ctc import CTC
 from agents.nftsmc import NFTSMC, NFTSMCGains
 from agents.pid import PID, PIDGains
-from agents.pid_smc import PIDSMC
+from agents.pid_smc import DESIGN_INERTIA, PIDSMC
 from puma_env import scenarios
 from puma_env.dynamics import make_model
 from puma_env.observation import OBS_SIZE, build_observation
+from puma_env.scenario import PlantLimits
 
 NAMES = ["ctc", "pid", "pid_smc", "nftsmc"]
 CLASSES = {"ctc": CTC, "pid": PID, "pid_smc": PIDSMC, "nftsmc": NFTSMC}
@@ -217,7 +218,7 @@ def test_sb3_evaluate_policy(name):
 
 
 def test_pid_conditional_integration():
-    pid = PID(PIDGains(torque_limit=(10.0, 10.0, 10.0)))
+    pid = PID(limits=PlantLimits(torque_limit=(10.0, 10.0, 10.0)))
     # Joint 1 saturated with its error pushing outwards: frozen. Joint 2 saturated but its
     # rate term opposes the error's sign: integrates. Joint 3 inside the limit: integrates.
     obs = _obs(Q0, (0.0, -1.0, 0.0), Q0 + np.array([0.1, -0.01, 1e-4]), (0.0, 0.0, 0.0))
@@ -237,7 +238,8 @@ def test_pid_smc_conditional_integration():
          + np.multiply(g.k_sw, np.tanh(s / np.asarray(g.phi))))
     # Joint 1 beyond its limit with its error pushing outwards: frozen. Joint 2 beyond its
     # limit but its rate term opposes the error's sign: integrates. Joint 3 inside: integrates.
-    assert a[0] >= g.accel_limit[0] and a[1] >= g.accel_limit[1] and a[2] < g.accel_limit[2]
+    limit = np.asarray(ctrl.limits.torque_limit) / np.asarray(DESIGN_INERTIA)
+    assert a[0] >= limit[0] and a[1] >= limit[1] and a[2] < limit[2]
     assert e[0] * a[0] > 0.0 and e[1] * a[1] < 0.0
     ctrl.act(_obs(Q0, -ed, Q0 + e, (0.0, 0.0, 0.0)))
     np.testing.assert_allclose(ctrl.state[0, :, 0], [0.0, ctrl.dt * -0.01, ctrl.dt * 1e-4])
@@ -328,13 +330,23 @@ def test_nftsmc_reaching_law_by_finite_differences():
     ("aft2ftsmc", {"fuzzy_e_scale": float("inf")}, "AFT2FTSMCGains.fuzzy_e_scale"),
     ("aft2ftsmc", {"alpha": "3"}, "AFT2FTSMCGains.alpha must be a number or a list of 3"),
     ("aft2ftsmc", {"m1": 3.0}, "AFT2FTSMCGains.m1"),
-    ("pid_smc", {"dt": 0.0}, "dt"),
 ])
 def test_bad_gains_are_refused_naming_the_gain(name, gains, field):
-    kwargs = dict(gains)
-    dt = kwargs.pop("dt", 1e-3)
     with pytest.raises(ValueError, match=re.escape(field)):
-        agents.registry.make(name, dt=dt, **kwargs)
+        agents.registry.make(name, **gains)
+
+
+@pytest.mark.parametrize("limits, field", [({"dt": 0.0}, "dt"), ({"dt": "1e-3"}, "dt"),
+                                           ({"torque_limit": (400.0, -1.0, 400.0)},
+                                            "torque_limit[1]")])
+def test_bad_plant_limits_are_refused_naming_the_field(limits, field):
+    with pytest.raises(ValueError, match=re.escape(field)):
+        PlantLimits(**limits)
+
+
+def test_limits_must_be_plant_limits():
+    with pytest.raises(TypeError, match="PlantLimits"):
+        agents.registry.make("pid", limits={"dt": 1e-3})
 
 
 @pytest.mark.parametrize("name", ["pid", "pid_smc", "aft2ftsmc", "sac"])

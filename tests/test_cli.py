@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_harness import PD, test_policies  # noqa: F401  (test_policies: a fixture)
+from conftest import PD
 
 import agents
 from evaluate.cli import eval_options, puma_eval

@@ -10,35 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import C_TOL, G1_TOL, G_TOL, KIN_TOL, LINK1_IZZ, M_TOL, RK4_ORDER, rk4_energy_bound
 
 from puma_env.dynamics import ArmModel, make_model
 from puma_env.integrators import rk4_step
-from puma_env.pinocchio_model import AKB_LINKS
 
 FD_STEP = 1e-6  # central-difference step (rad); truncation ~1e-12, round-off ~1e-10
 FD_TOL = 1e-7  # absolute tolerance of finite-difference checks on O(1..100) quantities
 PAPER_Q0 = np.deg2rad([-45.0, -130.0, 125.0])  # the paper's initial configuration
-
-# Closed form against the link table (docs/physics.md, "Where the two models agree").
-KIN_TOL = 1e-15  # m, m/rad: the same DH lengths in both, so round-off only (README: 1e-15)
-G_TOL = 0.05  # N m: the closed form's coarsest gravity constant, g1 = -37.2, is +-0.05
-G1_TOL = 1e-12  # N m: joint 1's axis is vertical, gravity does no work on it
-LINK1_IZZ = AKB_LINKS[0][5][2]  # kg m^2: counted on top of I1 by the link table, so M11 only
-M_TOL = np.array([  # kg m^2, per entry; M11 is one-sided, [0, LINK1_IZZ]
-    [LINK1_IZZ, 5e-3, 5e-4],  # M12: I4 = 0.69 is +-5e-3; M13: I8 = -0.134 is +-5e-4
-    [5e-3, 0.044, 0.044],  # lower block: the two sources' motors, Jm G^2 - Im, 0.044 on joint 2
-    [5e-4, 0.044, 0.044],
-])
-
-#: kg m^2 per rad/s: C's entries are derivatives of M's, trigonometric polynomials of low
-#: degree, so they may differ by M's bound per rad/s; entries touching joint 1 by that of M11.
-C_TOL = np.full((3, 3), M_TOL[1, 1])
-C_TOL[0, :] = C_TOL[:, 0] = M_TOL[0, 0]
-
-# Energy of the unforced arm (docs/physics.md, "Energy").
-ENERGY_DRIFT = 2e-12  # relative, over 1 s at 1 ms without payload (README: 2e-12)
-RK4_ORDER = (3.8, 4.2)  # log2 of the drift ratio when dt halves: fourth order, 4 +- 5 %
-
 
 def random_states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random q in [-pi, pi]^3, qd in [-2, 2]^3 rad/s and qdd in [-5, 5]^3 rad/s^2."""
@@ -174,15 +153,16 @@ def _energy_drift(dt: float, payload_mass: np.ndarray, duration: float = 1.0) ->
     energy = 0.5 * np.einsum("...i,...ij,...j->...", qd, mass_eff, qd) + model.potential_energy(
         q, payload_mass)
     assert np.all(np.ptp(q[:, :, 1], axis=0) > 1.0)  # the arm really swings
-    return np.abs(energy - energy[0]).max(axis=0) / np.abs(energy[0])
+    return np.abs(energy - energy[0]).max(axis=0) / np.abs(energy[0]), float(np.abs(qd).max())
 
 
 def test_unforced_motion_conserves_energy_to_the_integrators_fourth_order_error():
-    """Without payload the drift is below the README's 2e-12; with or without payload it
-    shrinks as dt^4 when the step halves, so it is RK4's truncation error, not the model's."""
+    """The drift is below RK4's error scale (omega dt)^4, and with or without payload it
+    shrinks as dt^4 when the step halves: RK4's truncation error, not the model's."""
     payload_mass = np.array([0.0, 5.0])  # no payload, 5 kg payload: integrated side by side
-    fine, coarse = _energy_drift(1e-3, payload_mass), _energy_drift(2e-3, payload_mass)
-    assert fine[0] < ENERGY_DRIFT, fine
+    (fine, max_rate), (coarse, _) = (_energy_drift(1e-3, payload_mass),
+                                     _energy_drift(2e-3, payload_mass))
+    assert np.all(fine < rk4_energy_bound(max_rate, 1e-3)), (fine, max_rate)
     order = np.log2(coarse / fine)
     assert np.all((RK4_ORDER[0] < order) & (order < RK4_ORDER[1])), order
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import RK4_ORDER, rk4_energy_bound
 from gymnasium.utils.env_checker import check_env
-from test_dynamics import ENERGY_DRIFT, RK4_ORDER
 
 from puma_env import scenarios
 from puma_env.dynamics import make_model
@@ -188,18 +188,17 @@ def _energy_drift_in_the_env(backend: str, payload_mass: float, dt: float) -> fl
     mass = model.mass_matrix(q) + payload_mass * np.swapaxes(jac, -1, -2) @ jac
     energy = 0.5 * np.einsum("ti,tij,tj->t", qd, mass, qd) + model.potential_energy(q, payload_mass)
     assert np.max(np.abs(qd)) > 1.0  # the arm really moves
-    return float(np.max(np.abs(energy - energy[0])) / np.abs(energy[0]))
+    return float(np.max(np.abs(energy - energy[0])) / np.abs(energy[0])), float(np.abs(qd).max())
 
 
 @pytest.mark.parametrize("backend", ["numpy", "auto"])
 def test_unforced_arm_in_the_env_conserves_energy(backend):
-    """The env's RK4 step keeps the energy as docs/physics.md says ("Energy"): below 2e-12
-    without payload at 1 ms, and with or without payload the drift falls as dt^4."""
+    """The env's RK4 step keeps the energy as docs/physics.md says ("Energy"): below RK4's
+    error scale (omega dt)^4, and falling as dt^4 with or without payload."""
     for payload_mass in (0.0, 5.0):
-        fine = _energy_drift_in_the_env(backend, payload_mass, 1e-3)
-        coarse = _energy_drift_in_the_env(backend, payload_mass, 2e-3)
-        if payload_mass == 0.0:
-            assert fine < ENERGY_DRIFT, fine
+        fine, max_rate = _energy_drift_in_the_env(backend, payload_mass, 1e-3)
+        coarse, _ = _energy_drift_in_the_env(backend, payload_mass, 2e-3)
+        assert fine < rk4_energy_bound(max_rate, 1e-3), (payload_mass, fine, max_rate)
         assert RK4_ORDER[0] < np.log2(coarse / fine) < RK4_ORDER[1], (payload_mass, fine, coarse)
 
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import scipy.io
-from test_harness import PD, SHORT, Unstable
+from conftest import PD, SHORT, Unstable
 
 from evaluate.reporting import matlab
 from evaluate.running.episode import EpisodeResult, episode_metrics, run_episode

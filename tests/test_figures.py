@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PD, SHORT, Unstable
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.container import BarContainer
-from test_harness import PD, SHORT, Unstable
 
 from evaluate.reporting import figures
 from evaluate.running.episode import EpisodeResult, run_episode

@@ -16,9 +16,9 @@ import re
 
 import numpy as np
 import pytest
+from conftest import ONSET, PD, SHORT, Raising, Unstable
 from scipy.integrate import trapezoid
 
-import agents
 from evaluate.reporting import paper_table, tables
 from evaluate.running.dispatch import run_tasks
 from evaluate.running.episode import (EpisodeResult, EpisodeTask, episode_metrics, run_episode,
@@ -29,71 +29,9 @@ from evaluate.scoring.summary import competition_rank, summarize
 from evaluate.studies import montecarlo
 from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics
-from puma_env.dynamics import make_model
 from puma_env.env import PumaFaultyEnv
 from puma_env.faults import BiasFault
-from puma_env.observation import split_observation
 from puma_env.sensors import SensorNoise
-
-ONSET = 0.25  # s
-SHORT = scenarios.paper().replace(name="short", duration=0.5, t_final=2.0,
-                                  faults=(BiasFault(joint=1, onset=ONSET, magnitude=150.0),))
-
-
-class PD:
-    """Gravity-compensated PD: tracks the short scenario with errors of a few mrad."""
-
-    name = "test-pd"
-
-    def __init__(self, dt: float = 1e-3, model=None, kp: float = 2000.0, kd: float = 100.0):
-        self.model = model or make_model()
-        self.kp, self.kd, self.dt = kp, kd, dt
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, obs):
-        p = split_observation(obs)
-        return self.model.gravity(p.q) + self.kp * p.error + self.kd * p.error_rate
-
-    def config(self):
-        return {"name": self.name, "dt": self.dt, "gains": {"kp": self.kp, "kd": self.kd}}
-
-
-class Unstable(PD):
-    """Positive feedback on the error: drives the arm away until the env declares divergence."""
-
-    name = "test-unstable"
-
-    def act(self, obs):
-        p = split_observation(obs)
-        return -(self.kp * p.error + self.kd * p.error_rate)
-
-
-class Raising(PD):
-    """Raises on its 100th command."""
-
-    name = "test-raising"
-
-    def reset(self) -> None:
-        self.calls = 0
-
-    def act(self, obs):
-        self.calls += 1
-        if self.calls == 100:
-            raise RuntimeError("gain table exhausted")
-        return super().act(obs)
-
-
-TEST_POLICIES = {"test-pd": PD, "test-unstable": Unstable, "test-raising": Raising}
-
-
-@pytest.fixture
-def test_policies(monkeypatch):
-    """Register the test policies with agents.registry.make for one test (worker processes fork it)."""
-    for name, factory in TEST_POLICIES.items():
-        monkeypatch.setitem(agents.registry._REGISTRY, name, factory)
-    return list(TEST_POLICIES)
 
 
 def run(policy, scenario=SHORT, seed=0):

@@ -122,6 +122,7 @@ MENTION = re.compile(r"(?<![\w./-])((?:puma_env|agents|evaluate)(?:\.\w+)+)")
 def _stale_mentions(path: Path) -> Iterator[str]:
     """Dotted names in prose and docstrings (``evaluate.scoring.cost.episode_cost``) that name no
     module, or a name its module does not define."""
+    where = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
     text = path.read_text()
     for match in MENTION.finditer(text):
         parts = match.group(1).split(".")
@@ -132,7 +133,7 @@ def _stale_mentions(path: Path) -> Iterator[str]:
                 continue
             if not _resolves(module, part) and part not in ("py", "md", "json"):
                 line = text.count("\n", 0, match.start()) + 1
-                yield f"{path.relative_to(ROOT)}:{line}: {match.group(1)}"
+                yield f"{where}:{line}: {match.group(1)}"
             break
 
 
@@ -160,12 +161,15 @@ def test_every_dotted_name_in_prose_and_docstrings_exists_where_it_says(path):
     assert list(_stale_mentions(path)) == []
 
 
-def test_the_check_finds_a_second_path(tmp_path):
-    """The rule can fail: a re-export and a dotted reach through a module are both reported."""
+def test_the_checks_can_fail(tmp_path):
+    """A re-export, a dotted reach through a module and a stale name in prose are reported."""
+    scoring = "evaluate.scoring"  # the probe's names, kept out of this file's own prose
     probe = tmp_path / "probe.py"
-    probe.write_text("from evaluate.scoring.summary import METRICS\n"
-                     "from evaluate.scoring import summary\n"
-                     "summary.compare_to_best\n")
+    probe.write_text(f"from {scoring}.summary import METRICS\n"
+                     f"from {scoring} import summary\n"
+                     "summary.compare_to_best\n"
+                     f"# {scoring}.summary.no_such_name\n")
     assert [line.split(": ", 1)[1] for line in _second_paths(probe)] == [
-        "from evaluate.scoring.summary import METRICS",
-        "evaluate.scoring.summary.compare_to_best"]
+        f"from {scoring}.summary import METRICS", f"{scoring}.summary.compare_to_best"]
+    assert [line.split(": ", 1)[1] for line in _stale_mentions(probe)] == [
+        f"{scoring}.summary.no_such_name"]

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import C_TOL, G_TOL, M_TOL
 from scipy.integrate import trapezoid
-from test_dynamics import C_TOL, G_TOL, M_TOL
 
 from evaluate.reporting.paper_table import TABLE1, ideal_isv, implications
 from puma_env import scenarios

@@ -122,13 +122,14 @@ def test_the_study_exercises_what_it_claims(both_ways):
     assert statuses == {"ok", "diverged"}
     diverging = [r for single, _ in both_ways.values() for r, (s, _) in zip(single, STUDY)
                  if s.name == "diverging"]
-    assert all(r.status == "diverged" and 0.2 < r.end_time < 1.0 for r in diverging)
+    # The 5000 N m bias (onset 0.2 s) against at most 400 N m of command and ~50 N m of gravity
+    # and coupling, on an inertia M22 below 15 kg m^2 (10 kg payload included), accelerates
+    # joint 2 by over 300 rad/s^2: its rate passes MAX_JOINT_RATE = 50 rad/s within 0.17 s.
+    assert all(r.status == "diverged" and 0.2 < r.end_time < 0.2 + 50.0 / 300.0
+               for r in diverging), [r.end_time for r in diverging]
     kinds = {type(f) for s, _ in STUDY for f in s.faults}
     assert kinds == {BiasFault, IncipientBias, LockInPlace, LossOfEffectiveness}
     assert any(s.sensor_noise.enabled for s, _ in STUDY)
-    worst = max(_relative_difference(a.metrics, b.metrics)
-                for single, batched in both_ways.values() for a, b in zip(single, batched))
-    print(f"worst relative difference, batched vs per-episode: {worst:.3g}")
 
 
 @needs_numba

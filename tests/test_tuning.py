@@ -15,11 +15,11 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-from agents.gains import Gains, Tunable
-from agents.registry import gains_class_of
 
 import agents
 from agents.gain_sets import GainSet, available_gain_sets, load_gain_set
+from agents.gains import Gains, Tunable
+from agents.registry import gains_class_of
 from evaluate.cli import puma_eval
 from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
 from evaluate.scoring.cost import LOST_ERROR, episode_cost, episode_effort, geometric_mean

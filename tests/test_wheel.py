@@ -67,8 +67,8 @@ def test_the_installed_wheel_runs_puma_eval_with_sac_from_outside_the_repository
     # The installed copy first; the pure-numpy path, so that nothing waits for numba.
     env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_DISABLE_JIT": "1"}
     where = subprocess.run(
-        [sys.executable, "-c", "import evaluate.cli.puma_eval as c; print(c.__file__); "
-                               "print(c.DEFAULT_MODEL_PATH.is_file())"],
+        [sys.executable, "-c", "import evaluate.cli.puma_eval as c, agents.sac.policy as p; "
+                               "print(c.__file__); print(p.DEFAULT_MODEL_PATH.is_file())"],
         cwd=tmp_path, env=env, capture_output=True, text=True, check=True).stdout.split()
     assert Path(where[0]).is_relative_to(site) and where[1] == "True"
     result = subprocess.run([sys.executable, "-m", "evaluate", "--quiet", "--duration", "0.05",

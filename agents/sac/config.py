@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.policies import Policy
 from puma_env.dynamics import ArmModel
 from puma_env.observation import split_observation
+from puma_env.scenario import PlantLimits
 from puma_env.typing import BoolArray, IntArray, Vector3
 
 __all__ = ["FEATURE_CLIP", "FEATURE_SCALES", "FEATURE_SIZE", "HYPERPARAMS", "INTEGRAL_LIMIT",
@@ -115,13 +116,13 @@ class AgentSpec:
                              f"simulation step dt = {dt} s")
         return k
 
-    def make_base(self, dt: float, model: ArmModel | None = None) -> Policy | None:
+    def make_base(self, limits: PlantLimits, model: ArmModel | None = None) -> Policy | None:
         """A fresh base controller with the nominal ``model``, or None."""
         if self.base is None:
             return None
         from agents.ctc import CTC
 
-        return CTC(dt=dt, model=model)
+        return CTC(limits=limits, model=model)
 
     def unscale_action(self) -> Any:
         """Gymnasium's map [-1, 1] -> [-action_limit, action_limit], as RescaleAction does it."""

@@ -16,11 +16,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.policies import DEFAULT_DT, BatchedPolicy, Policy
+from agents.policies import BatchedPolicy, Policy
 from agents.registry import register
 from agents.sac.actor import actor_path, load_actor
 from agents.sac.config import AgentSpec, Features
 from puma_env.dynamics import ArmModel
+from puma_env.scenario import PlantLimits
 from puma_env.typing import BoolArray, FloatArray
 
 __all__ = ["DEFAULT_MODEL_PATH", "SACPolicy", "read_metadata", "total_torque"]
@@ -85,17 +86,18 @@ class SACPolicy(BatchedPolicy):
     color = "tab:gray"
     group = "learned"
 
-    def __init__(self, dt: float = DEFAULT_DT, model: ArmModel | None = None,
+    def __init__(self, limits: PlantLimits | None = None, model: ArmModel | None = None,
                  model_path: str | Path | None = None, device: str = "cpu",
                  backend: str = "auto") -> None:
         self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
         self.metadata = read_metadata(self.model_path)
         self.spec = AgentSpec.from_dict(self.metadata["spec"])
-        self.dt = float(dt)
+        self.limits = limits if limits is not None else PlantLimits()
+        self.dt = self.limits.dt
         self.k = self.spec.steps_per_decision(self.dt)
         # SB3's SAC or a NumpyActor: either way predict(features, deterministic=True)
         self.backend, self.agent = load_actor(self.model_path, backend, device)
-        self.base = self.spec.make_base(self.dt, model)
+        self.base = self.spec.make_base(self.limits, model)
         self.features = Features(self.spec)
         self._unscale = self.spec.unscale_action()
         self.reset()
@@ -126,6 +128,6 @@ class SACPolicy(BatchedPolicy):
         return total_torque(self.base, obs, self._correction)
 
     def config(self) -> dict[str, Any]:
-        """Name, period, model file, backend and agent spec, for the evaluation record."""
-        return {"name": self.name, "dt": self.dt, "model_path": str(self.model_path),
+        """Name, the plant's limits, model file, backend and agent spec, for the evaluation record."""
+        return {"name": self.name, **self.limits.to_dict(), "model_path": str(self.model_path),
                 "backend": self.backend, "spec": self.spec.to_dict()}

@@ -41,7 +41,7 @@ class ResidualTorque(gym.Wrapper):
 
     def __init__(self, env: gym.Env, spec: AgentSpec, model: ArmModel | None = None) -> None:
         super().__init__(env)
-        self.base = spec.make_base(env.unwrapped.scenario.dt, model)
+        self.base = spec.make_base(env.unwrapped.scenario.limits, model)
         self.action_space = spec.action_box()
         self._obs = np.zeros(OBS_SIZE)
 

@@ -119,7 +119,8 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
         Largest batch. With several workers, batches are cut small enough that every worker
         gets ``UNITS_PER_WORKER`` of them.
     executor : concurrent.futures.Executor, optional
-        Where batches run, e.g. a Dask client's ``get_executor()``; overrides ``workers``.
+        Where batches run, e.g. a Dask client's ``get_executor()``, instead of local worker
+        processes; ``workers`` still sizes the batches (``UNITS_PER_WORKER`` a worker).
         It is used, not shut down.
     journal : path, optional
         JSON-lines file: episodes already in it are not run again, every new one is

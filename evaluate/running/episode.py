@@ -184,7 +184,8 @@ class EpisodeTask:
     Attributes
     ----------
     controller : str
-        Name for :func:`agents.registry.make`; the policy is built with the scenario's ``dt``.
+        Name for :func:`agents.registry.make`; the policy is built with the scenario's
+        :attr:`~puma_env.scenario.Scenario.limits` (period and torque limit).
     scenario : Scenario
         The episode's conditions.
     seed : int or None
@@ -277,7 +278,8 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
     """
     env = PumaFaultyEnv(scenario=task.scenario)
     try:
-        policy = agents.registry.make(task.controller, dt=task.scenario.dt, **task.policy_kwargs)
+        policy = agents.registry.make(task.controller, limits=task.scenario.limits,
+                                      **task.policy_kwargs)
     except Exception as exc:  # noqa: BLE001 - reported in the result's row
         return EpisodeResult(task.controller, task.episode, "failed", None, 0.0,
                              error=f"{type(exc).__name__}: {exc}")

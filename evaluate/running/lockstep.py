@@ -71,7 +71,8 @@ class _Controller:
 
     def __init__(self, task: EpisodeTask, rows: IntArray) -> None:
         self.rows = rows
-        policy = agents.registry.make(task.controller, dt=task.scenario.dt, **task.policy_kwargs)
+        policy = agents.registry.make(task.controller, limits=task.scenario.limits,
+                                      **task.policy_kwargs)
         self.label, self.config = _policy_identity(policy, task.controller)
         self.batched = is_batched(policy)
         if self.batched:
@@ -79,7 +80,8 @@ class _Controller:
             self.policies = [policy]
         else:
             self.policies = [policy] + [
-                agents.registry.make(task.controller, dt=task.scenario.dt, **task.policy_kwargs)
+                agents.registry.make(task.controller, limits=task.scenario.limits,
+                                     **task.policy_kwargs)
                 for _ in range(len(rows) - 1)]
             for each in self.policies:
                 each.reset()

@@ -1,46 +1,12 @@
 """Paired tests of a Monte Carlo table: Friedman, Wilcoxon signed-rank against the best, Holm.
 
-Pure functions of arrays, used by :func:`evaluate.scoring.summary.summarize`,
-:mod:`evaluate.studies.leaderboard` and :mod:`evaluate.studies.tuning.report`. The data of one column of the
-table (one metric on one joint) is a matrix of shape ``(episodes, controllers)``: every
-controller ran the same scenarios, so the comparisons are paired.
-
-The bootstrap intervals and the interquartile mean are in :mod:`evaluate.scoring.bootstrap`; their
-public names (:class:`~evaluate.scoring.bootstrap.Interval`, :func:`~evaluate.scoring.bootstrap.bootstrap_ci`,
-:func:`~evaluate.scoring.bootstrap.stratified_bootstrap_ci`,
-:func:`~evaluate.scoring.bootstrap.interquartile_mean`) are re-exported here, so
-``from evaluate.scoring.significance import bootstrap_ci`` keeps working.
-
-Routine listings
-----------------
-TestResult
-    A test's statistic and p-value, or why there is none.
-Comparison
-    One controller against the best of its column.
-friedman
-    Friedman's test that all controllers perform alike.
-holm
-    Holm's step-down adjusted p-values.
-wilcoxon_holm
-    Each controller against the best: Wilcoxon signed-rank tests, Holm-corrected.
-compare_to_best
-    The tests of one column: Friedman, then Wilcoxon-Holm against the best.
-
-See Also
---------
-evaluate.scoring.bootstrap : the bootstrap intervals and the interquartile mean.
-
-Notes
------
-* ``+inf`` marks an episode the controller did not complete. It is worse than any completed
-  run and ties with the other non-completed runs, which is the ranking rule of
-  :mod:`evaluate.studies.montecarlo`: the Friedman test ranks within each episode, and in a Wilcoxon
-  signed-rank test an episode only one of the pair completed is the largest difference there
-  is, one neither completed is a zero difference (dropped, ``zero_method="wilcox"``).
-* A result that cannot be computed is ``None`` with a ``note`` saying why; nothing here raises
-  on degenerate data (one episode, one controller, identical values).
-
-See ``docs/evaluation.md``, section "Statistics of a Monte Carlo table", for the reasoning.
+Pure functions of a column of the table, a matrix of shape ``(episodes, controllers)`` (every
+controller ran the same scenarios, so the tests are paired). ``+inf`` marks an episode a
+controller did not complete: worse than any completed run, tied with the other lost ones (the
+ranking rule of :mod:`evaluate.scoring.summary`). A result that cannot be computed is None
+with a note saying why; nothing raises on degenerate data. The intervals are in
+:mod:`evaluate.scoring.bootstrap`; the reasoning in ``docs/evaluation.md``, "Statistics of a
+Monte Carlo table".
 """
 
 from __future__ import annotations

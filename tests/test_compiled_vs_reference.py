@@ -369,7 +369,7 @@ _NO_NUMBA = textwrap.dedent("""
     import numpy as np, gymnasium as gym
     import puma_env
     from puma_env.jit import NUMBA_AVAILABLE
-    from tests.test_fast import compressed_paper, pd_policy, VECTOR_SCENARIOS
+    from tests.test_compiled_vs_reference import compressed_paper, pd_policy, VECTOR_SCENARIOS
     assert not NUMBA_AVAILABLE
     env = gym.make("PumaFaulty-v0", scenario=compressed_paper())
     assert env.unwrapped._compiled is False

@@ -1,0 +1,108 @@
+"""Shared helpers of the test suite: the test policies and their fixture, the short faulty
+scenario, and the tolerances of the physics checks with their reasons.
+
+The test policies (a gravity-compensated PD, a positive-feedback one that diverges, one that
+raises) let the judge's tests run without the controllers of ``agents``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import agents
+from puma_env import scenarios
+from puma_env.dynamics import make_model
+from puma_env.faults import BiasFault
+from puma_env.observation import split_observation
+from puma_env.pinocchio_model import AKB_LINKS
+from puma_env.scenario import PlantLimits
+
+# Closed form against the link table (docs/physics.md, "Where the two models agree").
+KIN_TOL = 1e-15  # m, m/rad: the same DH lengths in both, so round-off only (README: 1e-15)
+G_TOL = 0.05  # N m: the closed form's coarsest gravity constant, g1 = -37.2, is +-0.05
+G1_TOL = 1e-12  # N m: joint 1's axis is vertical, gravity does no work on it
+LINK1_IZZ = AKB_LINKS[0][5][2]  # kg m^2: counted on top of I1 by the link table, so M11 only
+M_TOL = np.array([  # kg m^2, per entry; M11 is one-sided, [0, LINK1_IZZ]
+    [LINK1_IZZ, 5e-3, 5e-4],  # M12: I4 = 0.69 is +-5e-3; M13: I8 = -0.134 is +-5e-4
+    [5e-3, 0.044, 0.044],  # lower block: the two sources' motors, Jm G^2 - Im, 0.044 on joint 2
+    [5e-4, 0.044, 0.044],
+])
+
+#: kg m^2 per rad/s: C's entries are derivatives of M's, trigonometric polynomials of low
+#: degree, so they may differ by M's bound per rad/s; entries touching joint 1 by that of M11.
+C_TOL = np.full((3, 3), M_TOL[1, 1])
+C_TOL[0, :] = C_TOL[:, 0] = M_TOL[0, 0]
+
+# Energy of the unforced arm (docs/physics.md, "Energy").
+RK4_ORDER = (3.8, 4.2)  # log2 of the drift ratio when dt halves: fourth order, 4 +- 5 %
+
+
+def rk4_energy_bound(max_rate: float, dt: float) -> float:
+    """The relative energy drift RK4 may leave over a run of about 1 s: its global error scale
+    (omega dt)^4, with omega the fastest joint rate of the motion (rad/s) as the motion's
+    frequency. A model error (a wrong C or G) breaks conservation at O(1), far above it."""
+    return (max_rate * dt) ** 4
+
+
+ONSET = 0.25  # s, the bias fault's onset in SHORT
+SHORT = scenarios.paper().replace(name="short", duration=0.5, t_final=2.0,
+                                  faults=(BiasFault(joint=1, onset=ONSET, magnitude=150.0),))
+
+
+class PD:
+    """Gravity-compensated PD: tracks the short scenario with errors of a few mrad."""
+
+    name = "test-pd"
+
+    def __init__(self, limits: PlantLimits | None = None, model=None, kp: float = 2000.0,
+                 kd: float = 100.0):
+        self.model = model or make_model()
+        self.kp, self.kd = kp, kd
+        self.dt = (limits or PlantLimits()).dt
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs):
+        p = split_observation(obs)
+        return self.model.gravity(p.q) + self.kp * p.error + self.kd * p.error_rate
+
+    def config(self):
+        return {"name": self.name, "dt": self.dt, "gains": {"kp": self.kp, "kd": self.kd}}
+
+
+class Unstable(PD):
+    """Positive feedback on the error: drives the arm away until the env declares divergence."""
+
+    name = "test-unstable"
+
+    def act(self, obs):
+        p = split_observation(obs)
+        return -(self.kp * p.error + self.kd * p.error_rate)
+
+
+class Raising(PD):
+    """Raises on its 100th command."""
+
+    name = "test-raising"
+
+    def reset(self) -> None:
+        self.calls = 0
+
+    def act(self, obs):
+        self.calls += 1
+        if self.calls == 100:
+            raise RuntimeError("gain table exhausted")
+        return super().act(obs)
+
+
+TEST_POLICIES = {"test-pd": PD, "test-unstable": Unstable, "test-raising": Raising}
+
+
+@pytest.fixture
+def test_policies(monkeypatch):
+    """Register the test policies with agents.registry.make for one test (worker processes fork it)."""
+    for name, factory in TEST_POLICIES.items():
+        monkeypatch.setitem(agents.registry._REGISTRY, name, factory)
+    return list(TEST_POLICIES)
