@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -173,3 +175,14 @@ def test_the_checks_can_fail(tmp_path):
         f"from {scoring}.summary import METRICS", f"{scoring}.summary.compare_to_best"]
     assert [line.split(": ", 1)[1] for line in _stale_mentions(probe)] == [
         f"{scoring}.summary.no_such_name"]
+
+
+def test_puma_eval_loads_no_tuning_code_and_no_optimizer():
+    """``puma-eval`` scores with :mod:`evaluate.scoring.cost`; the tuning studies and Optuna
+    are ``puma-tune``'s alone."""
+    code = ("import sys, evaluate.cli.puma_eval\n"
+            "print([m for m in sys.modules if m.startswith(('evaluate.studies.tuning', "
+            "'evaluate.cli.puma_tune', 'optuna'))])")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True, cwd=ROOT).stdout.strip()
+    assert loaded == "[]"
