@@ -1,6 +1,6 @@
 """Cost and coverage of the Monte Carlo table's statistics (``evaluate.scoring.significance``).
 
-1. The wall time of :func:`evaluate.scoring.summary.summarize` on a synthetic study of
+1. The wall time of :func:`evaluate.reporting.summary.summarize` on a synthetic study of
    ``--episodes`` episodes x 6 controllers x 12 columns (IAE, ISE, IATE, ISV on 3 joints;
    lognormal values, 3 % of the runs diverged), with its default statistics (BCa, 9999
    resamples), and of the bootstrap alone on the same table. Median of ``--repeat`` runs.
@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
+from evaluate.reporting.summary import summarize
 from evaluate.reporting.tables import PAPER_METRICS
 from evaluate.running.episode import EpisodeResult
 from evaluate.scoring.bootstrap import bootstrap_ci
 from evaluate.scoring.metrics import EpisodeMetrics
-from evaluate.scoring.summary import summarize
 
 CONTROLLERS = tuple(f"controller-{k}" for k in range(6))
 

@@ -10,9 +10,9 @@ import scipy.io
 from conftest import PD, SHORT, Unstable
 
 from evaluate.reporting import matlab
+from evaluate.reporting.summary import summarize
 from evaluate.running.episode import EpisodeResult, episode_metrics, run_episode
 from evaluate.running.trajectory import STATE_SERIES, STEP_SERIES
-from evaluate.scoring.summary import summarize
 from puma_env.env import PumaFaultyEnv
 
 

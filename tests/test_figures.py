@@ -11,9 +11,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.container import BarContainer
 
 from evaluate.reporting import figures
+from evaluate.reporting.summary import summarize
 from evaluate.running.episode import EpisodeResult, run_episode
 from evaluate.scoring.metrics import EpisodeMetrics
-from evaluate.scoring.summary import summarize
 from puma_env.env import PumaFaultyEnv
 
 #: Every registered controller and a user's one: the longest legends the figures get.

@@ -20,12 +20,12 @@ from conftest import ONSET, PD, SHORT, Raising, Unstable
 from scipy.integrate import trapezoid
 
 from evaluate.reporting import paper_table, tables
+from evaluate.reporting.summary import competition_rank, summarize
 from evaluate.running.dispatch import run_tasks
 from evaluate.running.episode import (EpisodeResult, EpisodeTask, episode_metrics, run_episode,
                                       run_task)
 from evaluate.running.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
 from evaluate.scoring.metrics import METRICS, EpisodeMetrics
-from evaluate.scoring.summary import competition_rank, summarize
 from evaluate.studies import montecarlo
 from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics

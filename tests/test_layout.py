@@ -165,16 +165,16 @@ def test_every_dotted_name_in_prose_and_docstrings_exists_where_it_says(path):
 
 def test_the_checks_can_fail(tmp_path):
     """A re-export, a dotted reach through a module and a stale name in prose are reported."""
-    scoring = "evaluate.scoring"  # the probe's names, kept out of this file's own prose
+    reporting = "evaluate.reporting"  # the probe's names, kept out of this file's own prose
     probe = tmp_path / "probe.py"
-    probe.write_text(f"from {scoring}.summary import METRICS\n"
-                     f"from {scoring} import summary\n"
+    probe.write_text(f"from {reporting}.summary import METRICS\n"
+                     f"from {reporting} import summary\n"
                      "summary.compare_to_best\n"
-                     f"# {scoring}.summary.no_such_name\n")
+                     f"# {reporting}.summary.no_such_name\n")
     assert [line.split(": ", 1)[1] for line in _second_paths(probe)] == [
-        f"from {scoring}.summary import METRICS", f"{scoring}.summary.compare_to_best"]
+        f"from {reporting}.summary import METRICS", f"{reporting}.summary.compare_to_best"]
     assert [line.split(": ", 1)[1] for line in _stale_mentions(probe)] == [
-        f"{scoring}.summary.no_such_name"]
+        f"{reporting}.summary.no_such_name"]
 
 
 def test_puma_eval_loads_no_tuning_code_and_no_optimizer():

@@ -21,11 +21,11 @@ from hypothesis.extra.numpy import arrays
 from scipy import stats as sps
 
 from evaluate.reporting import tables
+from evaluate.reporting.summary import summarize
 from evaluate.running.episode import EpisodeResult
 from evaluate.scoring import significance
 from evaluate.scoring.bootstrap import Interval, bootstrap_ci, interquartile_mean
 from evaluate.scoring.metrics import METRICS, EpisodeMetrics
-from evaluate.scoring.summary import summarize
 
 FAST = 999  # resamples, for tests that do not look at the interval's accuracy
 

@@ -216,6 +216,13 @@ def _puma_tune(journal: Path, trials: int, worker: int) -> subprocess.Popen:
 
 def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path):
     journal = tmp_path / "studies.journal"
+    # One after the other, each process continues the study the other left (2, then 4 trials);
+    # then both at once, to 8: the budget holds. Who runs the trials of the concurrent part is
+    # up to the scheduler (one may do them all), so the workers are checked on the first part.
+    for budget, worker in ((2, 1), (4, 0)):
+        alone = _puma_tune(journal, budget, worker)
+        _, err = alone.communicate(timeout=120)
+        assert alone.returncode == 0, err
     workers = [_puma_tune(journal, 8, worker) for worker in (0, 1)]
     for process in workers:
         _, err = process.communicate(timeout=120)
@@ -223,7 +230,7 @@ def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path)
     study = optuna.load_study(study_name="tuned-pid", storage=open_storage(journal))
     trials = completed(study)
     assert 8 <= len(trials) <= 8 + 2  # each stops at the budget; a last round may overlap
-    assert {t.user_attrs["worker"] for t in trials} == {0, 1}
+    assert [t.user_attrs["worker"] for t in trials[:4]] == [1, 1, 0, 0]
     assert sum(t.params == default_point("pid") for t in trials) >= 1
     before = {t.number: t.params for t in trials}
 

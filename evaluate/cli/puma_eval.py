@@ -34,11 +34,10 @@ import agents
 from agents.sac.policy import DEFAULT_MODEL_PATH
 from evaluate.cli import eval_options
 from evaluate.cli.eval_options import default_controllers
-from evaluate.reporting import matlab, tables
+from evaluate.reporting import matlab, summary, tables
 from evaluate.running import journal
 from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeResult
-from evaluate.scoring import summary
 from evaluate.scoring.metrics import METRICS
 from evaluate.studies import leaderboard, montecarlo
 from puma_env import jit, scenarios, suites

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 from agents.registry import presentation
+from evaluate.reporting.summary import Cell, ControllerSummary
 from evaluate.scoring.metrics import METRICS
-from evaluate.scoring.summary import Cell, ControllerSummary
 
 __all__ = ["CI_DIGITS", "METRICS_PER_BLOCK", "Style", "blocks", "cell_text", "friedman_text",
            "has_spread", "label", "legend", "n_joints", "not_computed", "number", "title"]

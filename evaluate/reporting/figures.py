@@ -33,10 +33,10 @@ from matplotlib.lines import Line2D
 
 from agents.registry import presentation
 from evaluate.reporting.cells import label
+from evaluate.reporting.summary import Cell, ControllerSummary
 from evaluate.reporting.tables import PAPER_METRICS
 from evaluate.running.trajectory import Trajectory
 from evaluate.scoring.metrics import METRICS
-from evaluate.scoring.summary import Cell, ControllerSummary
 from puma_env.dynamics import make_model
 
 __all__ = ["DPI", "EXTRA_COLOURS", "FIGURE_FILES", "LOG_SCALE_RATIO", "ONSET_STYLE",

@@ -23,10 +23,10 @@ import numpy as np
 import scipy.io
 
 from evaluate.reporting.cells import label
+from evaluate.reporting.summary import ControllerSummary
 from evaluate.reporting.tables import PAPER_METRICS
 from evaluate.running.trajectory import STATE_SERIES, STEP_SERIES, Trajectory
 from evaluate.scoring.metrics import METRICS
-from evaluate.scoring.summary import ControllerSummary
 
 __all__ = ["save_table", "save_trajectory", "table_variables", "trajectory_variables"]
 

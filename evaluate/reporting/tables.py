@@ -1,6 +1,6 @@
 """The results table (the paper's Table 1 analog) as markdown, CSV, JSON or LaTeX.
 
-Every renderer reads a list of :class:`evaluate.scoring.summary.ControllerSummary` rows and the
+Every renderer reads a list of :class:`evaluate.reporting.summary.ControllerSummary` rows and the
 metric names to show (the paper's IAE, ISE, IATE and ISV by default). Columns are (metric,
 joint) pairs, labelled with the metric's unit from :data:`evaluate.scoring.metrics.METRICS`; the best
 value of each column (rank 1, see :mod:`evaluate.studies.montecarlo`) is marked: bold in markdown and
@@ -35,8 +35,8 @@ from typing import Any
 from evaluate.reporting import paper_table
 from evaluate.reporting.cells import (Style, blocks, cell_text, friedman_text, has_spread, label,
                                       legend, n_joints, not_computed, title)
+from evaluate.reporting.summary import ControllerSummary
 from evaluate.scoring.metrics import METRICS
-from evaluate.scoring.summary import ControllerSummary
 from puma_env import scenarios
 
 __all__ = ["CSV_COLUMNS", "FORMATS", "LATEX_PREAMBLE_NOTE", "PAPER_METRICS", "STATISTICS",
@@ -147,7 +147,7 @@ def rank_statement(summaries: Sequence[ControllerSummary], controller: str,
 
 # --- CSV --------------------------------------------------------------------------------------
 
-#: The statistics of a cell, in CSV columns and JSON keys (:class:`evaluate.scoring.summary.Cell`).
+#: The statistics of a cell, in CSV columns and JSON keys (:class:`evaluate.reporting.summary.Cell`).
 STATISTICS = ("iqm", "ci_low", "ci_high", "p_value", "p_value_holm", "significant_vs_best",
               "friedman_p", "ci_note", "test_note", "friedman_note")
 

@@ -1,5 +1,4 @@
-"""Scoring: what the metrics are (:mod:`~evaluate.scoring.metrics`), computed from a record
-(:mod:`~evaluate.scoring.offline`) or step by step (:mod:`~evaluate.scoring.online`), the cost
-of an episode (:mod:`~evaluate.scoring.cost`), the per-controller summary
-(:mod:`~evaluate.scoring.summary`), intervals (:mod:`~evaluate.scoring.bootstrap`) and paired
-tests (:mod:`~evaluate.scoring.significance`)."""
+"""Scoring one episode: what the metrics are (:mod:`~evaluate.scoring.metrics`), computed from
+a record (:mod:`~evaluate.scoring.offline`) or step by step (:mod:`~evaluate.scoring.online`),
+and its cost (:mod:`~evaluate.scoring.cost`); the statistics of many, intervals
+(:mod:`~evaluate.scoring.bootstrap`) and paired tests (:mod:`~evaluate.scoring.significance`)."""

@@ -1,7 +1,7 @@
 """Bootstrap intervals and the interquartile mean: the estimates of each series of a table.
 
 Pure functions of arrays. :func:`bootstrap_ci` and :func:`interquartile_mean` give every cell
-of a Monte Carlo table its interval and robust mean (:func:`evaluate.scoring.summary.summarize`);
+of a Monte Carlo table its interval and robust mean (:func:`evaluate.reporting.summary.summarize`);
 :func:`stratified_bootstrap_ci` gives the interval of a leaderboard's score
 (:mod:`evaluate.studies.leaderboard`). The data of one column of a table (one metric on one joint) is
 a matrix of shape ``(episodes, series)``: every controller ran the same scenarios, so the

@@ -3,7 +3,7 @@
 Pure functions of a column of the table, a matrix of shape ``(episodes, controllers)`` (every
 controller ran the same scenarios, so the tests are paired). ``+inf`` marks an episode a
 controller did not complete: worse than any completed run, tied with the other lost ones (the
-ranking rule of :mod:`evaluate.scoring.summary`). A result that cannot be computed is None
+ranking rule of :mod:`evaluate.reporting.summary`). A result that cannot be computed is None
 with a note saying why; nothing raises on degenerate data. The intervals are in
 :mod:`evaluate.scoring.bootstrap`; the reasoning in ``docs/evaluation.md``, "Statistics of a
 Monte Carlo table".

@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from evaluate.reporting.cells import label
+from evaluate.reporting.summary import competition_rank
 from evaluate.running.episode import EpisodeResult, EpisodeTask
 from evaluate.scoring import bootstrap, significance
 from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN, episode_cost
-from evaluate.scoring.summary import competition_rank
 from puma_env.scenario import Scenario
 
 __all__ = ["BOOTSTRAP_SEED", "CONFIDENCE", "COST_FLOOR", "FORMAT", "RESAMPLES", "Row",

@@ -3,7 +3,7 @@
 A *study* is a list of scenarios, each run by every controller (:func:`tasks`). A single run of
 the paper's scenario is the study of one scenario; a Monte Carlo study draws ``n`` scenarios
 from :func:`puma_env.scenarios.randomized` (:func:`sample_scenarios`). Both are summarised the
-same way, by :func:`evaluate.scoring.summary.summarize`.
+same way, by :func:`evaluate.reporting.summary.summarize`.
 """
 
 from __future__ import annotations

@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 from agents.registry import gains_class_of
+from evaluate.reporting import summary
 from evaluate.reporting.cells import label
-from evaluate.scoring import bootstrap, significance, summary
+from evaluate.scoring import bootstrap, significance
 from evaluate.scoring.cost import geometric_mean
 from evaluate.studies.tuning.selection import (VALIDATION_CANDIDATES, ResultTable, Selection,
                                                pareto_front)

@@ -41,17 +41,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from scipy.stats import rankdata
 
+from evaluate.running.episode import EpisodeResult
 from evaluate.scoring.bootstrap import bootstrap_ci, interquartile_mean
 from evaluate.scoring.metrics import METRICS
 from evaluate.scoring.significance import compare_to_best
-
-if TYPE_CHECKING:
-    from evaluate.running.episode import EpisodeResult
 
 __all__ = ["Cell", "ControllerSummary", "competition_rank", "summarize"]
 
