@@ -21,10 +21,12 @@ from collections.abc import Collection, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+import gymnasium
 import numpy as np
 
-__all__ = ["MAX_TIME", "MAX_TORQUE", "FieldError", "arguments", "assign", "build", "integer",
-           "items", "join", "joint", "real", "show", "text", "vector3", "within"]
+__all__ = ["MAX_TIME", "MAX_TORQUE", "FieldError", "SeedError", "arguments", "assign", "build",
+           "integer", "items", "join", "joint", "real", "seed", "show", "text", "vector3",
+           "within"]
 
 
 class FieldError(ValueError):
@@ -52,6 +54,18 @@ class FieldError(ValueError):
     def __reduce__(self) -> tuple[type[FieldError], tuple[str, str]]:
         # pickled with its two arguments, so it crosses process boundaries intact
         return type(self), (self.path, self.problem)
+
+
+class SeedError(FieldError, gymnasium.error.Error):
+    """A bad seed: a :class:`FieldError` (so a ``ValueError``) that is also a
+    ``gymnasium.error.Error``, the error Gymnasium's own seeding raises for a bad seed.
+
+    Examples
+    --------
+    >>> error = SeedError("seed", "must be an integer >= 0, got -1 (int)")
+    >>> isinstance(error, ValueError), isinstance(error, gymnasium.error.Error)
+    (True, True)
+    """
 
 
 def join(prefix: str, path: str) -> str:
@@ -135,6 +149,19 @@ def integer(path: str, value: Any, low: int, high: int | None = None) -> int:
     if not (whole and low <= int(value) and (high is None or int(value) <= high)):
         raise FieldError(path, f"must be an integer {interval}, got {show(value)}")
     return int(value)
+
+
+def seed(path: str, value: Any) -> int:
+    """A seed: an integer >= 0, as Gymnasium's ``reset(seed=...)`` takes it.
+
+    Raises
+    ------
+    SeedError
+    """
+    try:
+        return integer(path, value, 0)
+    except FieldError as exc:
+        raise SeedError(exc.path, exc.problem) from None
 
 
 def joint(path: str, value: Any) -> int:
