@@ -283,7 +283,7 @@ class PumaFaultyEnv(gym.Env):
         it was, its scenario, state and random generator included.
         """
         if seed is not None:
-            seed = validation.integer("seed", seed, 0)
+            seed = validation.seed("seed", seed)
         source = self._scenario_source
         if options and "scenario" in options:
             with validation.within("scenario"):

@@ -226,22 +226,15 @@ class PumaFaultyVectorEnv(VectorEnv):
             seeds: list[int | None] = [None] * n
         elif isinstance(seed, (list, tuple, np.ndarray)):
             if len(seed) != n:
-                raise validation.FieldError("seed", f"as a list needs one seed per env ({n}), "
-                                                    f"got {len(seed)}")
-            seeds = [None if s is None else validation.integer(f"seed[{i}]", s, 0)
+                raise validation.SeedError("seed", f"as a list needs one seed per env ({n}), "
+                                                   f"got {len(seed)}")
+            seeds = [None if s is None else validation.seed(f"seed[{i}]", s)
                      for i, s in enumerate(seed)]
         else:
-            seeds = [validation.integer("seed", seed, 0) + i for i in range(n)]
+            seeds = [validation.seed("seed", seed) + i for i in range(n)]
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
-        if mask is None:
-            mask = np.ones(n, dtype=bool)
-        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)
-                  and mask.any()):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with "
-                             "at least one True value")
-        else:
-            mask = mask.copy()
+        mask = np.ones(n, dtype=bool) if mask is None else self._checked_mask(mask)
         sources = self._sources
         if "scenario" in options:
             chosen = self._per_env(options["scenario"])
@@ -263,6 +256,9 @@ class PumaFaultyVectorEnv(VectorEnv):
                                           NDArray[np.bool_], dict[str, Any]]:
         n = self.num_envs
         commands = np.asarray(actions, dtype=np.float64)
+        if commands.ndim == 0:  # as SyncVectorEnv, which cannot iterate over it
+            raise TypeError(f"actions must be an array of shape ({n}, 3) (joint torques in N m), "
+                            f"got the scalar {validation.show(actions)}")
         if commands.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3) (joint torques in N m), got "
                              f"{commands.shape}")
@@ -325,6 +321,20 @@ class PumaFaultyVectorEnv(VectorEnv):
         info["diverged"] = (out[:, layout.OUT_TERMINATED] != 0.0) if diverged is None else diverged
         info["_diverged"] = mask
         return info
+
+    def _checked_mask(self, mask: Any) -> NDArray[np.bool_]:
+        """A copy of ``options["reset_mask"]``, refused with SyncVectorEnv's exception types."""
+        n = self.num_envs
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"options['reset_mask'] must be a numpy array, got "
+                            f"{validation.show(mask)}")
+        if mask.shape != (n,):
+            raise ValueError(f"options['reset_mask'] must have shape ({n},), got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must have dtype bool, got {mask.dtype}")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must have at least one True value")
+        return mask.copy()
 
     @property
     def time(self) -> FloatArray:
