@@ -22,12 +22,16 @@ from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
-__all__ = ["BACKENDS", "MAX_REWARD_WEIGHT", "PumaFaultyEnv", "RewardWeights", "apply_overrides",
-           "observation_space", "require_torque_limit", "resolve_backend", "reward_weights_from"]
+__all__ = ["BACKENDS", "MAX_REWARD_WEIGHT", "REGISTERED_EPISODE_STEPS", "PumaFaultyEnv",
+           "RewardWeights", "apply_overrides", "observation_space", "require_torque_limit",
+           "resolve_backend", "reward_weights_from", "warn_registered_cut"]
 
 BACKENDS = ("auto", "numba", "numpy")
 #: Largest reward weight: with the largest errors a run can have, the cost stays finite.
 MAX_REWARD_WEIGHT = 1e6
+#: The ``max_episode_steps`` PumaFaulty-v0 is registered with: the paper scenario's length.
+#: ``gymnasium.make`` (TimeLimit) and ``gymnasium.make_vec`` apply it unless given another.
+REGISTERED_EPISODE_STEPS = scenarios.paper().num_steps
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,16 @@ def require_torque_limit(scenario: Scenario, bound: NDArray[np.float32]) -> None
             "torque_limit", f"of scenario {scenario.name!r}, {scenario.torque_limit}, differs "
                             f"from the bound of this env's action space, {bound.tolist()}; pass "
                             "torque_limit= to the env to fix one for all scenarios")
+
+
+def warn_registered_cut(what: str) -> None:
+    """Warn that the registered ``max_episode_steps`` ended ``what`` before its scenario did
+    (the trap of a scenario longer than the paper's; docs/rl.md, "Episode length")."""
+    gym.logger.warn(
+        f"{what} at step {REGISTERED_EPISODE_STEPS}, PumaFaulty-v0's registered "
+        "max_episode_steps (the paper scenario's length), before the end of its scenario. "
+        "To let each scenario's duration end its episodes, pass max_episode_steps=-1 to "
+        "gymnasium.make or gymnasium.make_vec (or the cap you want).")
 
 
 def reward_weights_from(spec: RewardWeights | Mapping[str, Any] | None) -> RewardWeights:
@@ -172,6 +186,12 @@ class PumaFaultyEnv(gym.Env):
        finite state (clipped to the bounds).
     2. Truncation: the scenario's duration is reached (10 s, 10 000 steps, for the paper's).
        The env counts the steps itself, since the length depends on the scenario.
+       ``PumaFaulty-v0`` is registered with ``max_episode_steps`` = 10 000
+       (:data:`REGISTERED_EPISODE_STEPS`), so ``gymnasium.make`` adds a ``TimeLimit`` there,
+       which never ends an episode of at most 10 000 steps before the env does. For a longer
+       scenario pass ``max_episode_steps=-1`` (or its length) to ``gymnasium.make``; an
+       episode the registered limit cut short gives a warning at the next reset
+       (``docs/rl.md``, "Episode length").
 
     ## Arguments
 
@@ -209,7 +229,9 @@ class PumaFaultyEnv(gym.Env):
     * v0: initial release; later the `backend` argument and the native vector env, with the
       same results, and bad input refused at the door with transactional resets; then sensor
       faults, measurement and drive options (off by default: the same results without them)
-      and the info keys ``q_measured``, ``qd_measured``, ``torque_actuator``.
+      and the info keys ``q_measured``, ``qd_measured``, ``torque_actuator``; then registered
+      with ``max_episode_steps`` (the paper's 10 000 steps), and a bad seed raises
+      :class:`puma_env.validation.SeedError`, a ``ValueError`` and a ``gymnasium.error.Error``.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -266,6 +288,7 @@ class PumaFaultyEnv(gym.Env):
         self._arms.load(0, scenario, noise_key)
         self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
+        self._diverged = False
         self._wrist_path: list[FloatArray] = []
         return out[0]
 
@@ -284,6 +307,10 @@ class PumaFaultyEnv(gym.Env):
         """
         if seed is not None:
             seed = validation.seed("seed", seed)
+        steps = int(self._arms.steps[0])  # of the episode now ending
+        if (self.spec is not None and not self._diverged
+                and steps == REGISTERED_EPISODE_STEPS < self.scenario.num_steps):
+            warn_registered_cut("gymnasium.make's TimeLimit ended the last episode")
         source = self._scenario_source
         if options and "scenario" in options:
             with validation.within("scenario"):
@@ -319,6 +346,7 @@ class PumaFaultyEnv(gym.Env):
             self._arms.step_arm(0, command.reshape(1, 3), out, self._advance)
         row = out[0]
         obs, info = self._read(row)
+        self._diverged = info["diverged"]
         if self.render_mode == "human":
             self.render()
         return (obs, float(row[layout.OUT_REWARD]), info["diverged"],

@@ -14,8 +14,9 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from puma_env import batch, kernels, layout, scenarios, validation
-from puma_env.env import (RewardWeights, apply_overrides, observation_space, require_torque_limit,
-                          reward_weights_from)
+from puma_env.env import (REGISTERED_EPISODE_STEPS, RewardWeights, apply_overrides,
+                          observation_space, require_torque_limit, reward_weights_from,
+                          warn_registered_cut)
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
@@ -52,7 +53,10 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     As in the single env, per arm. ``rewards``, ``terminations`` (divergence) and
     ``truncations`` (the scenario's duration, or ``max_episode_steps``) are arrays of shape
-    ``(num_envs,)``.
+    ``(num_envs,)``. ``gymnasium.make_vec`` passes the registered ``max_episode_steps``
+    (10 000, the paper's length, as ``gymnasium.make`` does for the single env) unless given
+    one; ``-1`` or None: no limit but the scenarios' own. An arm that limit cut short of its
+    scenario's end gives a warning (``docs/rl.md``, "Episode length").
 
     ## Autoreset
 
@@ -85,7 +89,7 @@ class PumaFaultyVectorEnv(VectorEnv):
     | `dt`                | float or None                          | None          | step (s), overrides scenarios' |
     | `torque_limit`      | float, 3 floats or None                | None          | saturation (N m), overrides scenarios' |
     | `reward_weights`    | RewardWeights or dict                  | defaults      | tracking-cost weights        |
-    | `max_episode_steps` | int or None                            | None          | extra truncation, as TimeLimit |
+    | `max_episode_steps` | int, -1 or None                        | None          | extra truncation, as TimeLimit (-1, None: none) |
     | `autoreset_mode`    | AutoresetMode or str                   | `NEXT_STEP`   | see above                    |
     | `backend`           | `"auto"` or `"numba"`                  | `"auto"`      | `"auto"`: compiled, or without numba the same kernels as plain Python (slow); `"numba"` insists |
     | `model`, `integrator` | `"akb1986"`, `"rk4"`                 | the same      | the only ones batched; use `vectorization_mode="sync"` for others |
@@ -126,7 +130,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
-        self.max_episode_steps = max_episode_steps
+        #: Extra truncation after this many steps of an episode (None: none).
+        self.max_episode_steps = (None if max_episode_steps in (None, -1) else
+                                  validation.integer("max_episode_steps", max_episode_steps, 1))
         self._dt, self._torque_limit = dt, torque_limit
         self.reward_weights = reward_weights_from(reward_weights)
         self._sources = self._per_env(scenario)
@@ -283,7 +289,11 @@ class PumaFaultyVectorEnv(VectorEnv):
         terminated = out[:, layout.OUT_TERMINATED] != 0.0
         truncated = out[:, layout.OUT_TRUNCATED] != 0.0
         if self.max_episode_steps is not None:
-            truncated |= self._arms.steps >= self.max_episode_steps
+            capped = self._arms.steps >= self.max_episode_steps
+            if (self.max_episode_steps == REGISTERED_EPISODE_STEPS and capped.any()
+                    and (capped & ~truncated & ~terminated).any()):
+                warn_registered_cut("The vector env's max_episode_steps ended an arm's episode")
+            truncated |= capped
         ended = terminated | truncated
         rewards = out[:, layout.OUT_REWARD].copy()
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
