@@ -6,6 +6,7 @@ import os
 from dataclasses import astuple
 from typing import Any, Sequence
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -14,7 +15,8 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from puma_env import batch, kernels, layout, scenarios, validation
-from puma_env.env import (REGISTERED_EPISODE_STEPS, RewardWeights, apply_overrides,
+from puma_env.dynamics import make_model
+from puma_env.env import (REGISTERED_EPISODE_STEPS, PumaFaultyEnv, RewardWeights, apply_overrides,
                           observation_space, require_torque_limit, reward_weights_from,
                           warn_registered_cut)
 from puma_env.observation import OBS_SIZE
@@ -22,11 +24,15 @@ from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
-__all__ = ["PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "PumaFaultyVectorEnv"]
+__all__ = ["ARM_ATTRIBUTES", "PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "ArmView",
+           "PumaFaultyVectorEnv"]
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
 PARALLEL_MIN_ENVS = kernels.PARALLEL_MIN_ROWS
 VECTOR_BACKENDS = ("auto", "numba")
+#: What ``call``, ``get_attr`` and ``set_attr`` reach on each arm (:class:`ArmView`).
+ARM_ATTRIBUTES = ("action_space", "metadata", "np_random", "np_random_seed", "observation_space",
+                  "render", "render_mode", "reward_weights", "scenario", "time")
 
 
 class PumaFaultyVectorEnv(VectorEnv):
@@ -74,6 +80,25 @@ class PumaFaultyVectorEnv(VectorEnv):
     A scenario sampler (``"randomized"`` or a callable) draws a new scenario for an arm from
     that arm's generator at each of its resets.
 
+    ## Seeding
+
+    ``reset(seed=s)`` seeds arm i with ``s + i`` (or takes one seed per arm, None keeping the
+    arm's generator); ``np_random_seed`` and ``np_random`` are tuples of the arms' seeds and
+    generators, as ``SyncVectorEnv``'s. A bad seed raises
+    :class:`puma_env.validation.SeedError`, a ``ValueError`` and a ``gymnasium.error.Error``.
+
+    ## Sub-environments
+
+    ``call(name, ...)``, ``get_attr(name)`` and ``set_attr(name, values)`` reach each arm as
+    ``SyncVectorEnv``'s reach its sub-envs; ``arm(i)`` is arm i as an :class:`ArmView` with the
+    attributes :data:`ARM_ATTRIBUTES`, of which ``np_random`` can be set.
+
+    ## Rendering
+
+    ``render_mode="rgb_array"``: ``render()`` returns one frame per arm, a tuple of RGB arrays
+    drawn as the single env draws them (the arm and its wrist path over the frames of the
+    episode). A window (``"human"``) is the single env's.
+
     ## Info
 
     A dict of arrays with the single env's keys (``time``, ``q``, ``torque_delivered``, ...),
@@ -91,6 +116,7 @@ class PumaFaultyVectorEnv(VectorEnv):
     | `reward_weights`    | RewardWeights or dict                  | defaults      | tracking-cost weights        |
     | `max_episode_steps` | int, -1 or None                        | None          | extra truncation, as TimeLimit (-1, None: none) |
     | `autoreset_mode`    | AutoresetMode or str                   | `NEXT_STEP`   | see above                    |
+    | `render_mode`       | `"rgb_array"` or None                  | None          | see Rendering                |
     | `backend`           | `"auto"` or `"numba"`                  | `"auto"`      | `"auto"`: compiled, or without numba the same kernels as plain Python (slow); `"numba"` insists |
     | `model`, `integrator` | `"akb1986"`, `"rk4"`                 | the same      | the only ones batched; use `vectorization_mode="sync"` for others |
 
@@ -105,10 +131,14 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; then ``call``, ``get_attr``, ``set_attr``, ``np_random_seed``,
+      ``rgb_array`` rendering, the registered ``max_episode_steps``, and Gymnasium's
+      exception types for misuse (``TypeError`` for a scalar action or a ``reset_mask`` that
+      is no bool array).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
+                "render_fps": PumaFaultyEnv.metadata["render_fps"]}
 
     def __init__(self, num_envs: int = 1, scenario: ScenarioSpec | Sequence[ScenarioSpec] = "paper",
                  model: str = "akb1986", dt: float | None = None, integrator: str = "rk4",
@@ -124,12 +154,13 @@ class PumaFaultyVectorEnv(VectorEnv):
             raise ValueError(f"backend must be one of {VECTOR_BACKENDS}, got {backend!r}")
         if backend == "numba" and not kernels.NUMBA_AVAILABLE:
             raise ValueError("backend='numba' needs numba: pip install numba (a dependency of puma-faulty)")
-        if render_mode is not None:
-            raise ValueError("the vector env does not render; use the single env to draw an arm")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array' (a frame per arm), got "
+                             f"{render_mode!r}; a window ('human') is the single env's")
         self.num_envs = n = validation.integer("num_envs", num_envs, 1)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self.render_mode = None
+        self.render_mode = render_mode
         #: Extra truncation after this many steps of an episode (None: none).
         self.max_episode_steps = (None if max_episode_steps in (None, -1) else
                                   validation.integer("max_episode_steps", max_episode_steps, 1))
@@ -148,6 +179,10 @@ class PumaFaultyVectorEnv(VectorEnv):
         self._arms = batch.ArmBatch(n, self.single_observation_space.high,
                                       astuple(self.reward_weights))
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n  # each generator's seed (-1: unknown)
+        self._wrist_paths: list[list[FloatArray]] = [[] for _ in range(n)]  # drawn so far
+        self._renderer: Any = None  # puma_env.rendering.ArmRenderer, made at the first frame
+        self._model = make_model("akb1986")
         #: The current scenario of each arm.
         self.scenarios: list[Scenario] = [first] * n
         self._ended = np.zeros(n, dtype=bool)
@@ -189,8 +224,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         arm starts its new episode or every arm stays exactly as it was.
         """
         arms = self._arms
-        rngs = [seeding.np_random(seed)[0] if seed is not None or self._rngs[i] is None
-                else self._rngs[i] for i, seed in zip(indices, seeds)]
+        seeded = [seeding.np_random(seed) if seed is not None or self._rngs[i] is None
+                  else (self._rngs[i], self._seeds[i]) for i, seed in zip(indices, seeds)]
+        rngs = [rng for rng, _ in seeded]
         states = [rng.bit_generator.state for rng in rngs]
         tables = {name: getattr(arms, name) for name in arms.TABLES}
         saved_rows = {name: table[indices].copy() for name, table in tables.items()}
@@ -210,9 +246,10 @@ class PumaFaultyVectorEnv(VectorEnv):
                 table[indices] = saved_rows[name]
                 setattr(arms, name, table)
             raise
-        for i, rng, scenario in zip(indices, rngs, drawn):
-            self._rngs[i] = rng
+        for i, (rng, seed), scenario in zip(indices, seeded, drawn):
+            self._rngs[i], self._seeds[i] = rng, seed
             self.scenarios[i] = scenario
+            self._wrist_paths[i] = []
         arms.reset(mask, out)
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -346,6 +383,62 @@ class PumaFaultyVectorEnv(VectorEnv):
             raise ValueError("options['reset_mask'] must have at least one True value")
         return mask.copy()
 
+    # --- sub-environments -------------------------------------------------------------------
+    def arm(self, index: int) -> ArmView:
+        """Arm ``index`` as a sub-environment (:class:`ArmView`)."""
+        return ArmView(self, validation.integer("index", index, 0, self.num_envs - 1))
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Each arm's attribute ``name`` (:data:`ARM_ATTRIBUTES`), called with ``args`` and
+        ``kwargs`` if it is a method, as ``SyncVectorEnv.call``."""
+        results = []
+        for i in range(self.num_envs):
+            value = getattr(self.arm(i), name)
+            results.append(value(*args, **kwargs) if callable(value) else value)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each arm's attribute ``name``, as ``SyncVectorEnv.get_attr`` (which calls methods)."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set each arm's attribute ``name``: one value per arm in a list or tuple, or one value
+        for all. Only ``np_random`` can be set (the rest follows from the scenarios)."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr({name!r}) needs one value per env ({self.num_envs}) in a "
+                             f"list or tuple, got {len(values)}")
+        for i, value in enumerate(values):  # a name that cannot be set fails at arm 0
+            setattr(self.arm(i), name, value)
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """Each arm's random generator (one with a random seed for an arm that has none yet)."""
+        return tuple(self.arm(i).np_random for i in range(self.num_envs))
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """The seed of each arm's generator (-1 if set by ``set_attr``), as SyncVectorEnv's."""
+        return tuple(self.arm(i).np_random_seed for i in range(self.num_envs))
+
+    def _generator(self, i: int) -> np.random.Generator:
+        """Arm ``i``'s generator, made with a random seed if it has none (as Gymnasium's)."""
+        if self._rngs[i] is None:
+            self._rngs[i], self._seeds[i] = seeding.np_random()
+        return self._rngs[i]
+
+    # --- rendering --------------------------------------------------------------------------
+    def render(self) -> tuple[NDArray[np.uint8] | None, ...]:
+        """One RGB frame per arm (``render_mode="rgb_array"``; Nones without a render mode),
+        as SyncVectorEnv's tuple."""
+        return tuple(self.arm(i).render() for i in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
     @property
     def time(self) -> FloatArray:
         """Simulated time of each arm's episode (s)."""
@@ -353,3 +446,99 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return f"PumaFaultyVectorEnv(num_envs={self.num_envs})"
+
+
+class ArmView:
+    """Arm ``index`` of a :class:`PumaFaultyVectorEnv` seen as a sub-environment: what
+    ``call``, ``get_attr`` and ``set_attr`` reach, as SyncVectorEnv's reach its sub-envs.
+
+    The attributes (:data:`ARM_ATTRIBUTES`) are those the single env has, for this arm:
+    ``scenario`` (of the current episode), ``time`` (s), ``np_random`` (settable; the seed
+    becomes -1, as in Gymnasium), ``np_random_seed``, the single ``action_space`` and
+    ``observation_space``, ``render_mode``, ``reward_weights``, ``metadata``, and ``render()``.
+    A view reads the env when asked: it stays current as the env steps.
+    """
+
+    __slots__ = ("_envs", "_index")
+    #: The attributes ``set_attr`` may change.
+    SETTABLE = ("np_random",)
+
+    def __init__(self, envs: PumaFaultyVectorEnv, index: int) -> None:
+        object.__setattr__(self, "_envs", envs)
+        object.__setattr__(self, "_index", index)
+
+    @property
+    def index(self) -> int:
+        return self._index
+
+    @property
+    def scenario(self) -> Scenario:
+        return self._envs.scenarios[self._index]
+
+    @property
+    def time(self) -> float:
+        arms = self._envs._arms
+        return float(arms.steps[self._index] * arms.params[self._index, layout.P_DT])
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        return self._envs._generator(self._index)
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._envs._rngs[self._index], self._envs._seeds[self._index] = value, -1
+
+    @property
+    def np_random_seed(self) -> int:
+        self._envs._generator(self._index)
+        return self._envs._seeds[self._index]
+
+    @property
+    def action_space(self) -> spaces.Box:
+        return self._envs.single_action_space
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return self._envs.single_observation_space
+
+    @property
+    def render_mode(self) -> str | None:
+        return self._envs.render_mode
+
+    @property
+    def reward_weights(self) -> RewardWeights:
+        return self._envs.reward_weights
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self._envs.metadata
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """This arm drawn as :meth:`PumaFaultyEnv.render` draws the single env, with its wrist
+        path over the frames of the episode (``render_mode="rgb_array"``; else None)."""
+        envs = self._envs
+        if envs.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from puma_env.rendering import ArmRenderer
+
+        if envs._renderer is None:  # one figure draws every arm
+            envs._renderer = ArmRenderer(envs._model)
+        q = envs._arms.x[self._index, :3]
+        path = envs._wrist_paths[self._index]
+        path.append(envs._model.wrist_position(q))
+        return envs._renderer.draw(q, np.asarray(path), self.time)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name not in self.SETTABLE:
+            raise AttributeError(f"{name!r} cannot be set on an arm of PumaFaultyVectorEnv; "
+                                 f"settable: {', '.join(self.SETTABLE)} (a scenario changes at "
+                                 "reset(options={'scenario': ...}))")
+        object.__setattr__(self, name, value)  # through the property's setter
+
+    def __getattr__(self, name: str) -> Any:  # only for names that are none of the above
+        raise AttributeError(f"an arm of PumaFaultyVectorEnv has no attribute {name!r}; its "
+                             f"attributes: {', '.join(ARM_ATTRIBUTES)}")
+
+    def __repr__(self) -> str:
+        return f"ArmView({self._envs!r}, index={self._index})"
