@@ -8,7 +8,6 @@ and its measured speed are in ``docs/rl.md``, "Stable-baselines3 on the native v
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -24,7 +23,7 @@ except ModuleNotFoundError as exc:  # the rl extra is optional
                               name=exc.name) from exc
 
 from puma_env.typing import FloatArray
-from puma_env.vector_env import PumaFaultyVectorEnv
+from puma_env.vector_env import PumaFaultyVectorEnv, arm_info
 
 __all__ = ["Sb3VecEnv"]
 
@@ -120,7 +119,7 @@ class Sb3VecEnv(VecEnv):
         obs, info = self.env.reset(seed=seeds, options=self._native_options())
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = [_arm_info(info, i) for i in range(self.num_envs)]
+        self.reset_infos = [arm_info(info, i) for i in range(self.num_envs)]
         return obs
 
     def step_async(self, actions: NDArray[np.floating]) -> None:
@@ -134,10 +133,10 @@ class Sb3VecEnv(VecEnv):
             last = obs
             obs, reset_info = self.env.reset(options={"reset_mask": dones})
             for i in np.flatnonzero(dones).tolist():
-                infos[i] = _arm_info(info, i)
+                infos[i] = arm_info(info, i)
                 infos[i]["terminal_observation"] = last[i]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                self.reset_infos[i] = _arm_info(reset_info, i)
+                self.reset_infos[i] = arm_info(reset_info, i)
         self.step_info = info
         return obs, rewards.astype(np.float32), dones, infos
 
@@ -183,19 +182,3 @@ class Sb3VecEnv(VecEnv):
     def __repr__(self) -> str:
         return f"Sb3VecEnv({self.env!r})"
 
-
-def _arm_info(info: Mapping[str, Any], i: int) -> dict[str, Any]:
-    """Arm ``i``'s entries of a Gymnasium vector info dict (arrays with ``_key`` masks, nested
-    dicts alike), as the single env's info gives them: arrays copied, scalars as Python
-    numbers."""
-    entries: dict[str, Any] = {}
-    for key, value in info.items():
-        mask = info.get("_" + key)
-        if key.startswith("_") or (mask is not None and not mask[i]):
-            continue
-        if isinstance(value, Mapping):
-            entries[key] = _arm_info(value, i)
-        else:
-            entry = value[i]
-            entries[key] = entry.copy() if isinstance(entry, np.ndarray) else entry.item()
-    return entries

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import astuple
 from typing import Any, Sequence
 
@@ -25,7 +26,7 @@ from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
 __all__ = ["ARM_ATTRIBUTES", "PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "ArmView",
-           "PumaFaultyVectorEnv"]
+           "PumaFaultyVectorEnv", "arm_info"]
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
 PARALLEL_MIN_ENVS = kernels.PARALLEL_MIN_ROWS
@@ -542,3 +543,28 @@ class ArmView:
 
     def __repr__(self) -> str:
         return f"ArmView({self._envs!r}, index={self._index})"
+
+
+def arm_info(info: Mapping[str, Any], i: int) -> dict[str, Any]:
+    """Arm ``i``'s entries of a Gymnasium vector info dict (arrays with ``_key`` masks, nested
+    dicts alike), as the single env's info gives them: arrays copied, scalars as Python
+    numbers.
+
+    Examples
+    --------
+    >>> envs = PumaFaultyVectorEnv(2, scenario="nominal")
+    >>> info = arm_info(envs.reset(seed=0)[1], 1)
+    >>> info["time"], info["q"].shape, info["diverged"]
+    (0.0, (3,), False)
+    """
+    entries: dict[str, Any] = {}
+    for key, value in info.items():
+        mask = info.get("_" + key)
+        if key.startswith("_") or (mask is not None and not mask[i]):
+            continue
+        if isinstance(value, Mapping):
+            entries[key] = arm_info(value, i)
+        else:
+            entry = value[i]
+            entries[key] = entry.copy() if isinstance(entry, np.ndarray) else entry.item()
+    return entries
