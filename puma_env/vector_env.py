@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import astuple
 from typing import Any, Sequence
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -14,18 +16,24 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from puma_env import batch, jit, layout, scenarios, validation
-from puma_env.env import (RewardWeights, apply_overrides, observation_space, require_torque_limit,
-                          reward_weights_from)
+from puma_env.dynamics import make_model
+from puma_env.env import (REGISTERED_EPISODE_STEPS, PumaFaultyEnv, RewardWeights, apply_overrides,
+                          observation_space, require_torque_limit, reward_weights_from,
+                          warn_registered_cut)
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
-__all__ = ["PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "PumaFaultyVectorEnv"]
+__all__ = ["ARM_ATTRIBUTES", "PARALLEL_MIN_ENVS", "VECTOR_BACKENDS", "ArmView",
+           "PumaFaultyVectorEnv", "arm_info"]
 
 #: From this many arms on, the step is spread over the CPU's cores (one thread each).
 PARALLEL_MIN_ENVS = jit.PARALLEL_MIN_ROWS
 VECTOR_BACKENDS = ("auto", "numba")
+#: What ``call``, ``get_attr`` and ``set_attr`` reach on each arm (:class:`ArmView`).
+ARM_ATTRIBUTES = ("action_space", "metadata", "np_random", "np_random_seed", "observation_space",
+                  "render", "render_mode", "reward_weights", "scenario", "time")
 
 
 class PumaFaultyVectorEnv(VectorEnv):
@@ -52,7 +60,10 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     As in the single env, per arm. ``rewards``, ``terminations`` (divergence) and
     ``truncations`` (the scenario's duration, or ``max_episode_steps``) are arrays of shape
-    ``(num_envs,)``.
+    ``(num_envs,)``. ``gymnasium.make_vec`` passes the registered ``max_episode_steps``
+    (10 000, the paper's length, as ``gymnasium.make`` does for the single env) unless given
+    one; ``-1`` or None: no limit but the scenarios' own. An arm that limit cut short of its
+    scenario's end gives a warning (``docs/rl.md``, "Episode length").
 
     ## Autoreset
 
@@ -70,6 +81,25 @@ class PumaFaultyVectorEnv(VectorEnv):
     A scenario sampler (``"randomized"`` or a callable) draws a new scenario for an arm from
     that arm's generator at each of its resets.
 
+    ## Seeding
+
+    ``reset(seed=s)`` seeds arm i with ``s + i`` (or takes one seed per arm, None keeping the
+    arm's generator); ``np_random_seed`` and ``np_random`` are tuples of the arms' seeds and
+    generators, as ``SyncVectorEnv``'s. A bad seed raises
+    :class:`puma_env.validation.SeedError`, a ``ValueError`` and a ``gymnasium.error.Error``.
+
+    ## Sub-environments
+
+    ``call(name, ...)``, ``get_attr(name)`` and ``set_attr(name, values)`` reach each arm as
+    ``SyncVectorEnv``'s reach its sub-envs; ``arm(i)`` is arm i as an :class:`ArmView` with the
+    attributes :data:`ARM_ATTRIBUTES`, of which ``np_random`` can be set.
+
+    ## Rendering
+
+    ``render_mode="rgb_array"``: ``render()`` returns one frame per arm, a tuple of RGB arrays
+    drawn as the single env draws them (the arm and its wrist path over the frames of the
+    episode). A window (``"human"``) is the single env's.
+
     ## Info
 
     A dict of arrays with the single env's keys (``time``, ``q``, ``torque_delivered``, ...),
@@ -85,8 +115,9 @@ class PumaFaultyVectorEnv(VectorEnv):
     | `dt`                | float or None                          | None          | step (s), overrides scenarios' |
     | `torque_limit`      | float, 3 floats or None                | None          | saturation (N m), overrides scenarios' |
     | `reward_weights`    | RewardWeights or dict                  | defaults      | tracking-cost weights        |
-    | `max_episode_steps` | int or None                            | None          | extra truncation, as TimeLimit |
+    | `max_episode_steps` | int, -1 or None                        | None          | extra truncation, as TimeLimit (-1, None: none) |
     | `autoreset_mode`    | AutoresetMode or str                   | `NEXT_STEP`   | see above                    |
+    | `render_mode`       | `"rgb_array"` or None                  | None          | see Rendering                |
     | `backend`           | `"auto"` or `"numba"`                  | `"auto"`      | `"auto"`: compiled, or without numba the same kernels as plain Python (slow); `"numba"` insists |
     | `model`, `integrator` | `"akb1986"`, `"rk4"`                 | the same      | the only ones batched; use `vectorization_mode="sync"` for others |
 
@@ -101,10 +132,14 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; then ``call``, ``get_attr``, ``set_attr``, ``np_random_seed``,
+      ``rgb_array`` rendering, the registered ``max_episode_steps``, and Gymnasium's
+      exception types for misuse (``TypeError`` for a scalar action or a ``reset_mask`` that
+      is no bool array).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
+                "render_fps": PumaFaultyEnv.metadata["render_fps"]}
 
     def __init__(self, num_envs: int = 1, scenario: ScenarioSpec | Sequence[ScenarioSpec] = "paper",
                  model: str = "akb1986", dt: float | None = None, integrator: str = "rk4",
@@ -120,13 +155,16 @@ class PumaFaultyVectorEnv(VectorEnv):
             raise ValueError(f"backend must be one of {VECTOR_BACKENDS}, got {backend!r}")
         if backend == "numba" and not jit.NUMBA_AVAILABLE:
             raise ValueError("backend='numba' needs numba: pip install numba (a dependency of puma-faulty)")
-        if render_mode is not None:
-            raise ValueError("the vector env does not render; use the single env to draw an arm")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array' (a frame per arm), got "
+                             f"{render_mode!r}; a window ('human') is the single env's")
         self.num_envs = n = validation.integer("num_envs", num_envs, 1)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self.render_mode = None
-        self.max_episode_steps = max_episode_steps
+        self.render_mode = render_mode
+        #: Extra truncation after this many steps of an episode (None: none).
+        self.max_episode_steps = (None if max_episode_steps in (None, -1) else
+                                  validation.integer("max_episode_steps", max_episode_steps, 1))
         self._dt, self._torque_limit = dt, torque_limit
         self.reward_weights = reward_weights_from(reward_weights)
         self._sources = self._per_env(scenario)
@@ -142,6 +180,10 @@ class PumaFaultyVectorEnv(VectorEnv):
         self._arms = batch.ArmBatch(n, self.single_observation_space.high,
                                       astuple(self.reward_weights))
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n  # each generator's seed (-1: unknown)
+        self._wrist_paths: list[list[FloatArray]] = [[] for _ in range(n)]  # drawn so far
+        self._renderer: Any = None  # puma_env.rendering.ArmRenderer, made at the first frame
+        self._model = make_model("akb1986")
         #: The current scenario of each arm.
         self.scenarios: list[Scenario] = [first] * n
         self._ended = np.zeros(n, dtype=bool)
@@ -183,8 +225,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         arm starts its new episode or every arm stays exactly as it was.
         """
         arms = self._arms
-        rngs = [seeding.np_random(seed)[0] if seed is not None or self._rngs[i] is None
-                else self._rngs[i] for i, seed in zip(indices, seeds)]
+        seeded = [seeding.np_random(seed) if seed is not None or self._rngs[i] is None
+                  else (self._rngs[i], self._seeds[i]) for i, seed in zip(indices, seeds)]
+        rngs = [rng for rng, _ in seeded]
         states = [rng.bit_generator.state for rng in rngs]
         tables = {name: getattr(arms, name) for name in arms.TABLES}
         saved_rows = {name: table[indices].copy() for name, table in tables.items()}
@@ -204,9 +247,10 @@ class PumaFaultyVectorEnv(VectorEnv):
                 table[indices] = saved_rows[name]
                 setattr(arms, name, table)
             raise
-        for i, rng, scenario in zip(indices, rngs, drawn):
-            self._rngs[i] = rng
+        for i, (rng, seed), scenario in zip(indices, seeded, drawn):
+            self._rngs[i], self._seeds[i] = rng, seed
             self.scenarios[i] = scenario
+            self._wrist_paths[i] = []
         arms.reset(mask, out)
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -226,22 +270,15 @@ class PumaFaultyVectorEnv(VectorEnv):
             seeds: list[int | None] = [None] * n
         elif isinstance(seed, (list, tuple, np.ndarray)):
             if len(seed) != n:
-                raise validation.FieldError("seed", f"as a list needs one seed per env ({n}), "
-                                                    f"got {len(seed)}")
-            seeds = [None if s is None else validation.integer(f"seed[{i}]", s, 0)
+                raise validation.SeedError("seed", f"as a list needs one seed per env ({n}), "
+                                                   f"got {len(seed)}")
+            seeds = [None if s is None else validation.seed(f"seed[{i}]", s)
                      for i, s in enumerate(seed)]
         else:
-            seeds = [validation.integer("seed", seed, 0) + i for i in range(n)]
+            seeds = [validation.seed("seed", seed) + i for i in range(n)]
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
-        if mask is None:
-            mask = np.ones(n, dtype=bool)
-        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)
-                  and mask.any()):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with "
-                             "at least one True value")
-        else:
-            mask = mask.copy()
+        mask = np.ones(n, dtype=bool) if mask is None else self._checked_mask(mask)
         sources = self._sources
         if "scenario" in options:
             chosen = self._per_env(options["scenario"])
@@ -263,6 +300,9 @@ class PumaFaultyVectorEnv(VectorEnv):
                                           NDArray[np.bool_], dict[str, Any]]:
         n = self.num_envs
         commands = np.asarray(actions, dtype=np.float64)
+        if commands.ndim == 0:  # as SyncVectorEnv, which cannot iterate over it
+            raise TypeError(f"actions must be an array of shape ({n}, 3) (joint torques in N m), "
+                            f"got the scalar {validation.show(actions)}")
         if commands.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3) (joint torques in N m), got "
                              f"{commands.shape}")
@@ -287,7 +327,11 @@ class PumaFaultyVectorEnv(VectorEnv):
         terminated = out[:, layout.OUT_TERMINATED] != 0.0
         truncated = out[:, layout.OUT_TRUNCATED] != 0.0
         if self.max_episode_steps is not None:
-            truncated |= self._arms.steps >= self.max_episode_steps
+            capped = self._arms.steps >= self.max_episode_steps
+            if (self.max_episode_steps == REGISTERED_EPISODE_STEPS and capped.any()
+                    and (capped & ~truncated & ~terminated).any()):
+                warn_registered_cut("The vector env's max_episode_steps ended an arm's episode")
+            truncated |= capped
         ended = terminated | truncated
         rewards = out[:, layout.OUT_REWARD].copy()
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
@@ -326,6 +370,76 @@ class PumaFaultyVectorEnv(VectorEnv):
         info["_diverged"] = mask
         return info
 
+    def _checked_mask(self, mask: Any) -> NDArray[np.bool_]:
+        """A copy of ``options["reset_mask"]``, refused with SyncVectorEnv's exception types."""
+        n = self.num_envs
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"options['reset_mask'] must be a numpy array, got "
+                            f"{validation.show(mask)}")
+        if mask.shape != (n,):
+            raise ValueError(f"options['reset_mask'] must have shape ({n},), got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must have dtype bool, got {mask.dtype}")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must have at least one True value")
+        return mask.copy()
+
+    # --- sub-environments -------------------------------------------------------------------
+    def arm(self, index: int) -> ArmView:
+        """Arm ``index`` as a sub-environment (:class:`ArmView`)."""
+        return ArmView(self, validation.integer("index", index, 0, self.num_envs - 1))
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Each arm's attribute ``name`` (:data:`ARM_ATTRIBUTES`), called with ``args`` and
+        ``kwargs`` if it is a method, as ``SyncVectorEnv.call``."""
+        results = []
+        for i in range(self.num_envs):
+            value = getattr(self.arm(i), name)
+            results.append(value(*args, **kwargs) if callable(value) else value)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each arm's attribute ``name``, as ``SyncVectorEnv.get_attr`` (which calls methods)."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set each arm's attribute ``name``: one value per arm in a list or tuple, or one value
+        for all. Only ``np_random`` can be set (the rest follows from the scenarios)."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr({name!r}) needs one value per env ({self.num_envs}) in a "
+                             f"list or tuple, got {len(values)}")
+        for i, value in enumerate(values):  # a name that cannot be set fails at arm 0
+            setattr(self.arm(i), name, value)
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """Each arm's random generator (one with a random seed for an arm that has none yet)."""
+        return tuple(self.arm(i).np_random for i in range(self.num_envs))
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """The seed of each arm's generator (-1 if set by ``set_attr``), as SyncVectorEnv's."""
+        return tuple(self.arm(i).np_random_seed for i in range(self.num_envs))
+
+    def _generator(self, i: int) -> np.random.Generator:
+        """Arm ``i``'s generator, made with a random seed if it has none (as Gymnasium's)."""
+        if self._rngs[i] is None:
+            self._rngs[i], self._seeds[i] = seeding.np_random()
+        return self._rngs[i]
+
+    # --- rendering --------------------------------------------------------------------------
+    def render(self) -> tuple[NDArray[np.uint8] | None, ...]:
+        """One RGB frame per arm (``render_mode="rgb_array"``; Nones without a render mode),
+        as SyncVectorEnv's tuple."""
+        return tuple(self.arm(i).render() for i in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
     @property
     def time(self) -> FloatArray:
         """Simulated time of each arm's episode (s)."""
@@ -333,3 +447,124 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return f"PumaFaultyVectorEnv(num_envs={self.num_envs})"
+
+
+class ArmView:
+    """Arm ``index`` of a :class:`PumaFaultyVectorEnv` seen as a sub-environment: what
+    ``call``, ``get_attr`` and ``set_attr`` reach, as SyncVectorEnv's reach its sub-envs.
+
+    The attributes (:data:`ARM_ATTRIBUTES`) are those the single env has, for this arm:
+    ``scenario`` (of the current episode), ``time`` (s), ``np_random`` (settable; the seed
+    becomes -1, as in Gymnasium), ``np_random_seed``, the single ``action_space`` and
+    ``observation_space``, ``render_mode``, ``reward_weights``, ``metadata``, and ``render()``.
+    A view reads the env when asked: it stays current as the env steps.
+    """
+
+    __slots__ = ("_envs", "_index")
+    #: The attributes ``set_attr`` may change.
+    SETTABLE = ("np_random",)
+
+    def __init__(self, envs: PumaFaultyVectorEnv, index: int) -> None:
+        object.__setattr__(self, "_envs", envs)
+        object.__setattr__(self, "_index", index)
+
+    @property
+    def index(self) -> int:
+        return self._index
+
+    @property
+    def scenario(self) -> Scenario:
+        return self._envs.scenarios[self._index]
+
+    @property
+    def time(self) -> float:
+        arms = self._envs._arms
+        return float(arms.steps[self._index] * arms.params[self._index, layout.P_DT])
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        return self._envs._generator(self._index)
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._envs._rngs[self._index], self._envs._seeds[self._index] = value, -1
+
+    @property
+    def np_random_seed(self) -> int:
+        self._envs._generator(self._index)
+        return self._envs._seeds[self._index]
+
+    @property
+    def action_space(self) -> spaces.Box:
+        return self._envs.single_action_space
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return self._envs.single_observation_space
+
+    @property
+    def render_mode(self) -> str | None:
+        return self._envs.render_mode
+
+    @property
+    def reward_weights(self) -> RewardWeights:
+        return self._envs.reward_weights
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self._envs.metadata
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """This arm drawn as :meth:`PumaFaultyEnv.render` draws the single env, with its wrist
+        path over the frames of the episode (``render_mode="rgb_array"``; else None)."""
+        envs = self._envs
+        if envs.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from puma_env.rendering import ArmRenderer
+
+        if envs._renderer is None:  # one figure draws every arm
+            envs._renderer = ArmRenderer(envs._model)
+        q = envs._arms.x[self._index, :3]
+        path = envs._wrist_paths[self._index]
+        path.append(envs._model.wrist_position(q))
+        return envs._renderer.draw(q, np.asarray(path), self.time)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name not in self.SETTABLE:
+            raise AttributeError(f"{name!r} cannot be set on an arm of PumaFaultyVectorEnv; "
+                                 f"settable: {', '.join(self.SETTABLE)} (a scenario changes at "
+                                 "reset(options={'scenario': ...}))")
+        object.__setattr__(self, name, value)  # through the property's setter
+
+    def __getattr__(self, name: str) -> Any:  # only for names that are none of the above
+        raise AttributeError(f"an arm of PumaFaultyVectorEnv has no attribute {name!r}; its "
+                             f"attributes: {', '.join(ARM_ATTRIBUTES)}")
+
+    def __repr__(self) -> str:
+        return f"ArmView({self._envs!r}, index={self._index})"
+
+
+def arm_info(info: Mapping[str, Any], i: int) -> dict[str, Any]:
+    """Arm ``i``'s entries of a Gymnasium vector info dict (arrays with ``_key`` masks, nested
+    dicts alike), as the single env's info gives them: arrays copied, scalars as Python
+    numbers.
+
+    Examples
+    --------
+    >>> envs = PumaFaultyVectorEnv(2, scenario="nominal")
+    >>> info = arm_info(envs.reset(seed=0)[1], 1)
+    >>> info["time"], info["q"].shape, info["diverged"]
+    (0.0, (3,), False)
+    """
+    entries: dict[str, Any] = {}
+    for key, value in info.items():
+        mask = info.get("_" + key)
+        if key.startswith("_") or (mask is not None and not mask[i]):
+            continue
+        if isinstance(value, Mapping):
+            entries[key] = arm_info(value, i)
+        else:
+            entry = value[i]
+            entries[key] = entry.copy() if isinstance(entry, np.ndarray) else entry.item()
+    return entries

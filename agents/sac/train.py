@@ -151,7 +151,7 @@ def train(config: Mapping[str, Any], out: str | Path, *, timesteps: int | None =
     total = int(timesteps if timesteps is not None else config["n_timesteps"])
     randomized = env_config.get("randomized")
     mix = ScenarioMix(env_config["scenarios"], randomized)
-    probe = gym.make("PumaFaulty-v0", scenario=mix, dt=dt)
+    probe = gym.make("PumaFaulty-v0", scenario=mix, dt=dt, max_episode_steps=-1)
     spec = resolve_spec(env_config, probe.unwrapped.scenario.torque_limit)
     sim_dt = probe.unwrapped.scenario.dt
     probe.close()

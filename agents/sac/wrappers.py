@@ -180,7 +180,8 @@ def make_agent_env(spec: AgentSpec, mix: Mapping[str, float], *,
     """
     from stable_baselines3.common.monitor import Monitor
 
-    env = gym.make("PumaFaulty-v0", scenario=ScenarioMix(mix, randomized), dt=dt)
+    env = gym.make("PumaFaulty-v0", scenario=ScenarioMix(mix, randomized), dt=dt,
+                   max_episode_steps=-1)  # the scenario ends the episode
     env = ResidualTorque(env, spec)
     env = ActionRepeat(env, spec.steps_per_decision(env.unwrapped.scenario.dt))
     env = Monitor(env, monitor_file)

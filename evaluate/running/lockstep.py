@@ -34,7 +34,7 @@ from evaluate.running.episode import (EpisodeResult, EpisodeTask, TrajectoryReco
                                       _policy_identity)
 from evaluate.scoring.online import RunningMetrics
 from puma_env.typing import BoolArray, FloatArray, IntArray
-from puma_env.vector_env import PumaFaultyVectorEnv
+from puma_env.vector_env import PumaFaultyVectorEnv, arm_info
 
 __all__ = ["DEFAULT_BATCH_SIZE", "batches", "run_batch"]
 
@@ -169,7 +169,7 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     recorders = {i: TrajectoryRecorder() for i, t in enumerate(tasks)
                  if t.keep_trajectory and running[i]}
     for i, recorder in recorders.items():
-        recorder.state(obs[i], _arm_info(info, i))
+        recorder.state(obs[i], arm_info(info, i))
 
     def end(i: int, status: str) -> None:
         task, controller = tasks[i], owner[i]
@@ -208,7 +208,7 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
         metrics.update(accepted, info["time"], info["tracking_error"], info["torque_applied"])
         for i, recorder in recorders.items():
             if accepted[i]:
-                recorder.step(obs[i], float(reward[i]), _arm_info(info, i))
+                recorder.step(obs[i], float(reward[i]), arm_info(info, i))
         if diverged.any():
             for i in np.flatnonzero(diverged):
                 divergence_time[i] = float(info["time"][i])
@@ -227,9 +227,3 @@ def _controller_rows(tasks: Sequence[EpisodeTask]) -> list[IntArray]:
         key = (task.controller, json.dumps(task.policy_kwargs, sort_keys=True, default=str))
         groups.setdefault(key, []).append(i)
     return [np.asarray(rows, dtype=np.intp) for rows in groups.values()]
-
-
-def _arm_info(info: dict[str, Any], i: int) -> dict[str, Any]:
-    """Arm ``i``'s entries of the vector env's info, as the single env gives them."""
-    return {key: (value[i] if np.ndim(value[i]) else float(value[i]))
-            for key, value in info.items() if not key.startswith("_")}
