@@ -17,6 +17,7 @@ from typing import Any, TextIO
 import agents
 from agents.sac.policy import DEFAULT_MODEL_PATH
 from evaluate.reporting import tables
+from evaluate.running.executors import check_executor_options
 from evaluate.studies.leaderboard import Row
 from puma_env import scenarios
 from puma_env.scenario import Scenario
@@ -217,10 +218,7 @@ def check_arguments(args: argparse.Namespace, parser: argparse.ArgumentParser,
         parser.error("--resume and --overwrite need --out DIR")
     if args.resume and args.overwrite:
         parser.error("--resume and --overwrite exclude each other")
-    if args.executor == "dask" and not args.scheduler:
-        parser.error("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-    if args.scheduler and args.executor != "dask":
-        parser.error("--scheduler goes with --executor dask")
+    check_executor_options(args, parser)
     if args.suite is None:
         if args.gains is not None and len(split(args.gains)) > 1:
             parser.error(f"--gains {args.gains!r}: a list of gain sets needs --suite")

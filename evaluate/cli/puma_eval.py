@@ -38,6 +38,7 @@ from evaluate.reporting import matlab, summary, tables
 from evaluate.running import journal
 from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeResult
+from evaluate.running.executors import add_executor_options, open_executor
 from evaluate.scoring.metrics import METRICS
 from evaluate.studies import leaderboard, montecarlo
 from puma_env import jit, scenarios, suites
@@ -110,12 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "episodes.jsonl are not run again")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the run in --out DIR (its files are removed first)")
-    parser.add_argument("--executor", choices=("local", "dask", "dask-local"), default="local",
-                        help="where batches of episodes run: local processes (--workers), a "
-                             "Dask cluster (--scheduler), or a Dask LocalCluster of --workers "
-                             "processes (the dist extra)")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="the Dask scheduler of --executor dask, e.g. tcp://host:8786")
+    add_executor_options(parser, "batches of episodes")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress bar and no messages on stderr")
     eval_options.add_gain_options(parser)
@@ -241,27 +237,6 @@ def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse
     journal.write_files(out, writers, quiet=args.quiet)
 
 
-@contextlib.contextmanager
-def _executor(args: argparse.Namespace) -> Iterator[Any]:
-    """The executor of ``--executor``: None (local processes), a Dask cluster's."""
-    if args.executor == "local":
-        yield None
-        return
-    try:
-        import distributed
-    except ImportError:
-        raise SystemExit("puma-eval: --executor dask needs Dask distributed: "
-                         'pip install "puma-faulty[dist]"') from None
-    if args.executor == "dask":
-        with distributed.Client(args.scheduler) as client:
-            yield client.get_executor()
-        return
-    with distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1,
-                                  processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        yield client.get_executor()
-
-
 class _Terminated(KeyboardInterrupt):
     """SIGTERM outside the study's own handling (while writing the outputs, say)."""
 
@@ -367,7 +342,8 @@ def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.
             parser.error(str(exc))
     start = time.perf_counter()
     try:
-        with _executor(args) as executor:
+        with open_executor(args.executor, args.scheduler, args.workers,
+                           "puma-eval") as executor:
             results = run_tasks(tasks, workers=args.workers, progress=not args.quiet,
                                 executor=executor, journal=claimed)
     except StudyInterrupted as stop:
