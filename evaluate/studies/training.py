@@ -1,0 +1,363 @@
+"""One training run of a learned agent: SB3 on the batched env, validated by the judge.
+
+A run (:func:`train_run`) trains one algorithm with one seed on scenarios drawn from
+:func:`puma_env.scenarios.randomized`, validates the deterministic policy every
+``validation_every`` decisions on a held-out set through the judge (the same episode cost as
+``puma-tune`` and the leaderboard), and keeps the model with the best validation score: the
+choice never looks at a test set. It checkpoints at every validation and on an interrupt, and
+a resumed run continues from its last checkpoint; a finished run (``result.json``) is never
+redone. The seed streams and why they cannot meet those of ``puma-tune`` or the suites:
+``docs/rl.md``, "Training runs".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import os
+import platform
+import shutil
+import signal
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from evaluate.running.dispatch import run_tasks
+from evaluate.running.episode import EpisodeTask
+from evaluate.scoring.cost import episode_cost, geometric_mean
+from evaluate.studies import montecarlo
+from puma_env import scenarios
+from puma_env.scenario import Scenario
+
+__all__ = ["LEARNED_CONTROLLER", "TRAINING_TAG", "VALIDATION_TAG", "TrainingConfig",
+           "TrainingInterrupted", "run_directory", "train_run", "training_env_seed",
+           "validation_episodes"]
+
+#: Entropy tags of the training and validation streams (``SeedSequence([tag, seed])``): no
+#: other study of the project seeds a stream with a list, so none can draw the same scenarios.
+TRAINING_TAG, VALIDATION_TAG = 0x7075_6D61, 0x7661_6C69
+#: The registered factory of a saved model (:class:`agents.learned.policy.LearnedPolicy`).
+LEARNED_CONTROLLER = "learned"
+
+
+def training_env_seed(seed: int) -> int:
+    """The seed of run ``seed``'s training env (arm ``i`` draws from ``seed + i``)."""
+    return int(np.random.SeedSequence([TRAINING_TAG, seed]).generate_state(1)[0])
+
+
+def validation_episodes(count: int) -> list[tuple[Scenario, int]]:
+    """The held-out validation set: ``count`` randomized episodes, the same for every run."""
+    seed = int(np.random.SeedSequence([VALIDATION_TAG]).generate_state(1)[0])
+    return montecarlo.sample_scenarios(seed, count)
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Everything that fixes a training run.
+
+    Attributes
+    ----------
+    algo : {"sac", "ppo", "td3"}
+    base : str or None
+        The registered controller the agent corrects; None: direct torque.
+    base_gains : str or None
+        The base's gain set (``"tuned"``, ``"tuned-noisy"`` or a JSON path); None: defaults.
+    seed : int
+        Seed of the algorithm, of torch and of the training env's stream.
+    timesteps : int
+        Budget in agent decisions, summed over the envs (SB3's ``total_timesteps``).
+    n_envs : int
+        Arms of the training vector env.
+    control_dt : float
+        Decision period (s); the correction is held for ``control_dt / dt`` steps.
+    history : int
+        Recent errors among the agent's features.
+    validation_every : int
+        Decisions between validations (and checkpoints).
+    validation_count : int
+        Episodes of the held-out validation set.
+    hyperparams : dict
+        Overrides of :data:`agents.learned.spec.DEFAULT_HYPERPARAMS` for ``algo``.
+    torch_threads : int
+        torch's intra-op threads: one, so that runs on the cores of a machine do not compete.
+    """
+
+    algo: str = "sac"
+    base: str | None = "pid_smc"
+    base_gains: str | None = "tuned"
+    seed: int = 0
+    timesteps: int = 60_000
+    n_envs: int = 8
+    control_dt: float = 0.01
+    history: int = 2
+    validation_every: int = 10_000
+    validation_count: int = 8
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        from agents.learned.spec import ALGORITHMS
+
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo must be one of {ALGORITHMS}, got {self.algo!r}")
+        for name in ("timesteps", "n_envs", "validation_every", "validation_count",
+                     "torch_threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+    @property
+    def name(self) -> str:
+        """``<algo>-<base or direct>[-<gains>]``: the configuration, without the seed."""
+        gains = f"-{Path(self.base_gains).stem}" if self.base and self.base_gains else ""
+        return f"{self.algo}-{self.base or 'direct'}{gains}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-serialisable dictionary."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainingConfig:
+        """Inverse of :meth:`to_dict`."""
+        return cls(**data)
+
+
+def run_directory(out: Path, config: TrainingConfig) -> Path:
+    """Where the run of ``config`` lives under ``out``: ``<name>/seed-<k>``."""
+    return out / config.name / f"seed-{config.seed}"
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT or SIGTERM after writing its checkpoint; ``--resume`` goes on."""
+
+    def __init__(self, out: Path, decisions: int, signal_number: int) -> None:
+        super().__init__(f"{out}: interrupted after {decisions} decisions; checkpoint written")
+        self.out, self.decisions, self.signal_number = out, decisions, signal_number
+
+
+def _files(out: Path) -> dict[str, Path]:
+    return {"config": out / "config.json", "log": out / "validation.jsonl",
+            "checkpoint": out / "checkpoint.zip", "buffer": out / "checkpoint.replay.pkl",
+            "state": out / "state.json", "selected": out / "selected.zip",
+            "result": out / "result.json"}
+
+
+def _write_json(path: Path, content: Any) -> None:
+    """Write under a temporary name, then rename: never a torn file."""
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps(content, indent=2) + "\n")
+    os.replace(partial, path)
+
+
+def _spec(config: TrainingConfig) -> Any:
+    from agents.learned.spec import AgentSpec
+
+    return AgentSpec(algo=config.algo, base=config.base, base_gains=config.base_gains,
+                     control_dt=config.control_dt, action_limit=None, history=config.history)
+
+
+def _save_model(model: Any, spec: Any, path: Path, training: Mapping[str, Any]) -> None:
+    """``path`` (the SB3 zip), its metadata ``.json`` and its numpy actor ``.actor.npz``."""
+    from agents.learned.actor import export_actor
+
+    model.save(path)
+    _write_json(path.with_suffix(".json"), {"spec": spec.to_dict(), "training": dict(training)})
+    export_actor(path, model)
+
+
+def _validate(candidate: Path, episodes: list[tuple[Scenario, int]]) -> dict[str, Any]:
+    """The validation score of a saved model: the geometric mean of its episode costs."""
+    tasks = [EpisodeTask(controller=LEARNED_CONTROLLER, scenario=scenario, seed=seed,
+                         episode=i, policy_kwargs={"model_path": str(candidate)})
+             for i, (scenario, seed) in enumerate(episodes)]
+    results = run_tasks(tasks)
+    costs = [episode_cost(r, s.duration) for r, (s, _) in zip(results, episodes)]
+    lost = sum(r.status != "ok" for r in results)
+    errors = sorted({r.error for r in results if r.status == "failed"})
+    if errors:
+        raise RuntimeError(f"validation of {candidate} failed: {errors[0]}")
+    return {"score": geometric_mean(costs), "lost": lost}
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt in the main thread, so a run checkpoints on it too."""
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (a Dask worker's task): nothing to install
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bool = False,
+              progress: bool = False) -> dict[str, Any]:
+    """Train, validate and select one run; returns its ``result.json`` content.
+
+    Parameters
+    ----------
+    config : TrainingConfig
+    out : path
+        The run's directory: ``config.json``, ``validation.jsonl`` (one line per validation:
+        decisions, simulation steps, wall time, score, lost episodes), ``selected.zip`` with its
+        ``.json`` and ``.actor.npz`` (the model of the best validation score), the last
+        ``checkpoint.zip`` (and ``checkpoint.replay.pkl`` for SAC and TD3), ``state.json`` and,
+        once finished, ``result.json``.
+    resume : bool
+        Continue the checkpoint in ``out``; without it a directory holding another run is
+        refused. A finished run is returned as it is, whatever ``resume``.
+    progress : bool
+        A progress bar of the decisions, with its ETA.
+
+    Raises
+    ------
+    TrainingInterrupted
+        On SIGINT or SIGTERM, after the checkpoint is written.
+    ValueError
+        If ``out`` holds another configuration, or a run without ``resume``.
+    """
+    out = Path(out)
+    files = _files(out)
+    if files["result"].is_file():
+        return json.loads(files["result"].read_text())
+    if files["config"].is_file():
+        if TrainingConfig.from_dict(json.loads(files["config"].read_text())) != config:
+            raise ValueError(f"{out} holds a run of another configuration")
+        if not resume:
+            raise ValueError(f"{out} holds an unfinished run: continue it with --resume")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(files["config"], config.to_dict())
+
+    import stable_baselines3
+    import torch
+
+    from agents.learned.spec import DEFAULT_HYPERPARAMS
+    from agents.learned.vec_env import make_training_env
+
+    torch.set_num_threads(config.torch_threads)
+    spec = _spec(config)
+    env = make_training_env(spec, n_envs=config.n_envs, scenario=scenarios.randomized,
+                            seed=training_env_seed(config.seed))
+    algorithm = getattr(stable_baselines3, config.algo.upper())
+    state: dict[str, Any] = {"elapsed": 0.0, "best": None}
+    if files["checkpoint"].is_file():
+        model = algorithm.load(files["checkpoint"], env=env, device="cpu")
+        if files["buffer"].is_file():
+            model.load_replay_buffer(files["buffer"])
+        state = json.loads(files["state"].read_text())
+    else:
+        model = _new_model(algorithm, config, env, DEFAULT_HYPERPARAMS[config.algo])
+        files["log"].write_text("")
+    episodes = validation_episodes(config.validation_count)
+    steps_per_decision = spec.steps_per_decision(env.get_attr("scenario")[0].dt)
+    started = time.perf_counter() - state["elapsed"]
+
+    def checkpoint() -> None:
+        model.save(files["checkpoint"])
+        if hasattr(model, "save_replay_buffer"):
+            model.save_replay_buffer(files["buffer"])
+        state["elapsed"] = time.perf_counter() - started
+        _write_json(files["state"], state)
+
+    def validate() -> None:
+        candidate = out / "candidate.zip"
+        training = {"decisions": int(model.num_timesteps), "config": config.to_dict()}
+        _save_model(model, spec, candidate, training)
+        scored = _validate(candidate, episodes)
+        line = {"decisions": int(model.num_timesteps),
+                "simulation_steps": int(model.num_timesteps) * steps_per_decision,
+                "wall_time_s": round(time.perf_counter() - started, 2), **scored}
+        with files["log"].open("a") as log:
+            log.write(json.dumps(line) + "\n")
+        if state["best"] is None or scored["score"] < state["best"]:
+            state["best"] = scored["score"]
+            for suffix in (".zip", ".json", ".actor.npz"):
+                shutil.copyfile(candidate.with_name("candidate" + suffix),
+                                files["selected"].with_name("selected" + suffix))
+        checkpoint()
+
+    callback = _callback(config, validate, progress)
+    remaining = config.timesteps - int(model.num_timesteps)
+    try:
+        with _sigterm_as_interrupt():
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=callback,
+                            reset_num_timesteps=not files["checkpoint"].is_file())
+    except KeyboardInterrupt as stop:
+        checkpoint()
+        number = stop.args[0] if stop.args and isinstance(stop.args[0], int) else signal.SIGINT
+        raise TrainingInterrupted(out, int(model.num_timesteps), int(number)) from None
+    finally:
+        env.close()
+    log = [json.loads(line) for line in files["log"].read_text().splitlines()]
+    best = min(log, key=lambda entry: entry["score"])
+    result = {"config": config.to_dict(), "name": config.name, "spec": spec.to_dict(),
+              "decisions": int(model.num_timesteps),
+              "simulation_steps": int(model.num_timesteps) * steps_per_decision,
+              "wall_time_s": round(time.perf_counter() - started, 1),
+              "selected_decisions": best["decisions"], "validation_score": best["score"],
+              "validation": log, "torch_threads": config.torch_threads,
+              "versions": {"python": platform.python_version(),
+                           "stable_baselines3": stable_baselines3.__version__,
+                           "torch": torch.__version__, "numpy": np.__version__}}
+    _write_json(files["result"], result)
+    for suffix in (".zip", ".json", ".actor.npz"):
+        out.joinpath("candidate" + suffix).unlink(missing_ok=True)
+    return result
+
+
+def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
+               defaults: Mapping[str, Any]) -> Any:
+    """A fresh SB3 model of ``config`` (TD3's Gaussian action noise from ``action_noise``)."""
+    kwargs = copy.deepcopy({**defaults, **config.hyperparams})  # SB3 edits its kwargs
+    sigma = kwargs.pop("action_noise", None)
+    if sigma is not None:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(3), np.full(3, float(sigma)))
+    policy = kwargs.pop("policy", "MlpPolicy")
+    return algorithm(policy, env, seed=config.seed, device="cpu", verbose=0, **kwargs)
+
+
+def _callback(config: TrainingConfig, validate: Any, progress: bool) -> Any:
+    """SB3 callback: ``validate()`` every ``validation_every`` decisions and at the end, and
+    a tqdm bar of the decisions when ``progress``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Validation(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.next = (self.num_timesteps // config.validation_every + 1) \
+                * config.validation_every
+            self.bar = None
+            if progress:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=config.timesteps, initial=self.num_timesteps,
+                                unit="decision", desc=f"{config.name} seed {config.seed}")
+
+        def _on_step(self) -> bool:
+            if self.bar is not None:
+                self.bar.update(self.num_timesteps - self.bar.n)
+            if self.num_timesteps >= self.next:
+                validate()
+                self.next += config.validation_every
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.num_timesteps % config.validation_every:
+                validate()
+            if self.bar is not None:
+                self.bar.close()
+
+    return Validation()
