@@ -212,8 +212,8 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
         The run's directory: ``config.json``, ``validation.jsonl`` (one line per validation:
         decisions, simulation steps, wall time, score, lost episodes), ``selected.zip`` with its
         ``.json`` and ``.actor.npz`` (the model of the best validation score), the last
-        ``checkpoint.zip`` (and ``checkpoint.replay.pkl`` for SAC and TD3), ``state.json`` and,
-        once finished, ``result.json``.
+        ``checkpoint.zip`` (and ``checkpoint.replay.pkl`` for SAC and TD3) with ``state.json``
+        while it runs, and once finished ``result.json`` (the checkpoints are then deleted).
     resume : bool
         Continue the checkpoint in ``out``; without it a directory holding another run is
         refused. A finished run is returned as it is, whatever ``resume``.
@@ -312,6 +312,8 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
                            "stable_baselines3": stable_baselines3.__version__,
                            "torch": torch.__version__, "numpy": np.__version__}}
     _write_json(files["result"], result)
+    for done in ("checkpoint", "buffer", "state"):  # a finished run is never continued
+        files[done].unlink(missing_ok=True)
     for suffix in (".zip", ".json", ".actor.npz"):
         out.joinpath("candidate" + suffix).unlink(missing_ok=True)
     return result

@@ -1,0 +1,75 @@
+"""The RL study's report: its table of suite scores over seeds and its learning curves.
+
+Both read :func:`evaluate.studies.learning.analyse`'s output. The figure is drawn on a
+:class:`matplotlib.figure.Figure` with the Agg canvas, never through ``pyplot``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Any
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = ["curves_figure", "study_markdown"]
+
+
+def _interval(low: float | None, high: float | None) -> str:
+    return "no interval" if low is None or high is None else f"[{low:.4g}, {high:.4g}]"
+
+
+def study_markdown(analysis: Mapping[str, Mapping[str, Any]]) -> str:
+    """Two markdown tables: per configuration (IQM over seeds of the suite score and its
+    interval, the probability of improving on the reference with its interval), and every
+    seed's suite score."""
+    lines = ["| Configuration | Seeds | ftc-v1 score, IQM over seeds [95 % CI] | Reference "
+             "(alone) | Its score | P(improves on the reference) [95 % CI] | Lost episodes "
+             "(per seed) |", "| --- | ---: | --- | --- | ---: | --- | --- |"]
+    for name, a in analysis.items():
+        ref = a["reference"]
+        lines.append(
+            f"| {name} | {len(a['seeds'])} | {a['iqm']:.4g} {_interval(*a['iqm_ci'])} | "
+            f"{ref['controller']} ({ref['gains']}) | {ref['score']:.4g} | "
+            f"{a['improvement_probability']:.2f} {_interval(*a['improvement_ci'])} | "
+            f"{', '.join(str(n) for n in a['lost'])} |")
+    lines += ["", "| Configuration | " + " | ".join(f"seed {k}" for k in range(
+        max(len(a["seeds"]) for a in analysis.values()))) + " |"]
+    lines.append("| --- |" + " ---: |" * max(len(a["seeds"]) for a in analysis.values()))
+    for name, a in analysis.items():
+        by_seed = dict(zip(a["seeds"], a["scores"]))
+        cells = [f"{by_seed[k]:.4g}" if k in by_seed else "" for k in range(
+            max(len(b["seeds"]) for b in analysis.values()))]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
+                  path: str | os.PathLike[str]) -> None:
+    """Validation score (IQM over seeds, 95 % interval shaded) against simulation steps and
+    against wall-clock time, one line per configuration, as a PNG."""
+    figure = Figure(figsize=(11.0, 4.2), layout="constrained")
+    FigureCanvasAgg(figure)
+    by_steps, by_time = figure.subplots(1, 2, sharey=True)
+    for name, a in analysis.items():
+        curve = a["curve"]
+        for axes, key, scale in ((by_steps, "simulation_steps", 1e-6),
+                                 (by_time, "wall_time_s", 1.0 / 60.0)):
+            x = [p[key] * scale for p in curve]
+            (line,) = axes.plot(x, [p["iqm"] for p in curve], marker="o", markersize=3,
+                                label=f"{name} ({len(a['seeds'])} seeds)")
+            shown = [p for p in curve if p["low"] is not None]
+            axes.fill_between([p[key] * scale for p in shown], [p["low"] for p in shown],
+                              [p["high"] for p in shown], color=line.get_color(), alpha=0.15,
+                              linewidth=0)
+    by_steps.set_xlabel("simulation steps (millions)")
+    by_time.set_xlabel("wall-clock time of a run (min, median over seeds)")
+    by_steps.set_ylabel("validation score (rad s, geometric mean of episode costs)")
+    for axes in (by_steps, by_time):
+        axes.set_yscale("log")
+        axes.grid(True, which="both", alpha=0.3)
+    by_steps.legend(fontsize=7, loc="upper right")
+    figure.suptitle("Learning curves: IQM over seeds of the held-out validation score, "
+                    "95 % bootstrap interval over seeds (lower is better)", fontsize=10)
+    figure.savefig(path, dpi=120)
