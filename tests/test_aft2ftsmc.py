@@ -14,6 +14,9 @@ import puma_env  # noqa: F401  (registers PumaFaulty-v0)
 from agents.aft2ftsmc import AFT1FTSMC, AFT2FTSMC, AFT1FTSMCGains, AFT2FTSMCGains
 from agents.controller import sig
 from agents.fuzzy import FuzzyBasis
+from evaluate.running.dispatch import run_tasks
+from evaluate.running.episode import EpisodeTask
+from puma_env import scenarios
 from puma_env.observation import build_observation
 from puma_env.scenario import PlantLimits
 
@@ -48,8 +51,18 @@ def _rollout(scenario: str, controller: AFT2FTSMC, max_steps: int | None = None)
 
 @pytest.fixture(scope="module")
 def rollouts() -> dict[str, dict]:
-    """One full 10 s episode of the default AFT2FTSMC per scenario, shared by the tests."""
-    return {name: _rollout(name, AFT2FTSMC()) for name in ("nominal", "paper")}
+    """One full 10 s episode of the default AFT2FTSMC per scenario, shared by the tests: the
+    two as the arms of one batched run of the judge (the same steps as the single env's)."""
+    names = ("nominal", "paper")
+    tasks = [EpisodeTask("aft2ftsmc", scenarios.get(name), seed=0, keep_trajectory=True)
+             for name in names]
+    runs = {}
+    for name, result in zip(names, run_tasks(tasks)):
+        tr = result.trajectory
+        runs[name] = {"t": tr.time, "e": tr.tracking_error, "u": tr.torque_command,
+                      "terminated": result.status == "diverged",
+                      "truncated": result.status == "ok"}
+    return runs
 
 
 # --- closed loop -----------------------------------------------------------------------------
