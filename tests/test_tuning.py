@@ -214,6 +214,7 @@ def _puma_tune(journal: Path, trials: int, worker: int) -> subprocess.Popen:
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow  # five puma-tune processes, one after another: about 14 s
 def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path):
     journal = tmp_path / "studies.journal"
     # One after the other, each process continues the study the other left (2, then 4 trials);
