@@ -198,7 +198,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     (args.out / "report.md").write_text(report, encoding="utf-8")
     print(report)
     if say is not None:
-        print(f"puma-tune: done in {wall['total']:.0f} s; outputs in {args.out}", file=say)
+        print(f"puma-tune: done in {wall['total']:.0f} s; outputs in {args.out}; score these "
+              f"gains with: puma-eval --gains {args.out / (prefix + '.json')}", file=say)
 
 
 if __name__ == "__main__":
