@@ -264,9 +264,12 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     started = time.perf_counter() - state["elapsed"]
 
     def checkpoint() -> None:
-        model.save(files["checkpoint"])
+        """The model, its replay buffer and the state, each written whole, then renamed."""
+        model.save(out / "checkpoint.partial.zip")
+        os.replace(out / "checkpoint.partial.zip", files["checkpoint"])
         if hasattr(model, "save_replay_buffer"):
-            model.save_replay_buffer(files["buffer"])
+            model.save_replay_buffer(out / "checkpoint.partial.pkl")
+            os.replace(out / "checkpoint.partial.pkl", files["buffer"])
         state["elapsed"] = time.perf_counter() - started
         _write_json(files["state"], state)
 
