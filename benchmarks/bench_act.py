@@ -48,8 +48,8 @@ def time_act(name: str, obs: np.ndarray, number: int, repeat: int) -> tuple[floa
 def time_sac(obs: np.ndarray, number: int, repeat: int) -> dict[str, tuple[float, float]]:
     """Median and minimum time (s) of ``act`` of the shipped SAC model: amortised over the hold
     and of a decision call alone; empty when the model has no exported numpy actor."""
-    from agents.sac.actor import actor_path
-    from agents.sac.policy import DEFAULT_MODEL_PATH
+    from agents.learned.actor import actor_path
+    from agents.learned.policy import DEFAULT_MODEL_PATH
 
     if not actor_path(DEFAULT_MODEL_PATH).is_file():
         return {}

@@ -53,7 +53,6 @@ def test_the_wheel_holds_every_module_the_shipped_model_and_the_commands(wheel):
     assert set(SHIPPED_DATA) <= names
     assert not [n for n in names if n.split("/")[0] in ("tests", "benchmarks", "docs", "tools")]
     assert "puma-eval = evaluate.cli.puma_eval:main" in entry_points
-    assert "puma-train-sac = agents.sac.train:main" in entry_points
     for requirement in ("numpy", "scipy", "gymnasium", "matplotlib", "tqdm", "numba"):
         assert f"Requires-Dist: {requirement}>=" in metadata, requirement
     assert "Provides-Extra: rl" in metadata
@@ -67,7 +66,7 @@ def test_the_installed_wheel_runs_puma_eval_with_sac_from_outside_the_repository
     # The installed copy first; the pure-numpy path, so that nothing waits for numba.
     env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_DISABLE_JIT": "1"}
     where = subprocess.run(
-        [sys.executable, "-c", "import evaluate.cli.puma_eval as c, agents.sac.policy as p; "
+        [sys.executable, "-c", "import evaluate.cli.puma_eval as c, agents.learned.policy as p; "
                                "print(c.__file__); print(p.DEFAULT_MODEL_PATH.is_file())"],
         cwd=tmp_path, env=env, capture_output=True, text=True, check=True).stdout.split()
     assert Path(where[0]).is_relative_to(site) and where[1] == "True"

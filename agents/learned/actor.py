@@ -239,13 +239,13 @@ def load_actor(model_path: str | Path, backend: str = "auto", device: str = "cpu
         if not model_path.is_file() or _sha256(model_path) == actor.source_sha256:
             return "numpy", actor
         message = (f"{exported} was not exported from {model_path} (SHA-256 differs); "
-                   f"re-export it with: puma-train-sac --export-actor {model_path}")
+                   f"re-export it with agents.learned.actor.export_actor")
         if backend == "numpy":
             raise ValueError(message)
         warnings.warn(message + "; loading the zip with torch instead", stacklevel=3)
     elif backend == "numpy":
         raise FileNotFoundError(f"no exported actor {exported} beside {model_path}; write "
-                                f"it with: puma-train-sac --export-actor {model_path}")
+                                f"it with agents.learned.actor.export_actor")
     from stable_baselines3 import SAC
 
     return "torch", SAC.load(model_path, device=device)

@@ -1,9 +1,9 @@
 """A trained SAC model as a policy of :mod:`agents.policies`: ``agents.registry.make("sac")``.
 
 :class:`SACPolicy` replays on raw env observations what the agent saw in training (see
-:mod:`agents.sac`): the same features, the same action rescaling, the same base controller and
+:mod:`agents.learned`): the same features, the same action rescaling, the same base controller and
 the same hold of ``k`` simulation steps per decision. Only numpy is needed when the model's
-actor was exported (:mod:`agents.sac.actor`); ``import agents`` loads this module and never the
+actor was exported (:mod:`agents.learned.actor`); ``import agents`` loads this module and never the
 training code.
 """
 
@@ -18,8 +18,8 @@ from numpy.typing import ArrayLike
 
 from agents.policies import BatchedPolicy, Policy
 from agents.registry import register
-from agents.sac.actor import actor_path, load_actor
-from agents.sac.config import AgentSpec, Features
+from agents.learned.actor import actor_path, load_actor
+from agents.learned.spec import AgentSpec, Features
 from puma_env.dynamics import ArmModel
 from puma_env.scenario import PlantLimits
 from puma_env.typing import BoolArray, FloatArray
@@ -27,7 +27,7 @@ from puma_env.typing import BoolArray, FloatArray
 __all__ = ["DEFAULT_MODEL_PATH", "SACPolicy", "read_metadata", "total_torque"]
 
 #: The shipped model; its metadata is the JSON file of the same name, its exported actor the
-#: ``.actor.npz`` (:func:`agents.sac.actor.actor_path`).
+#: ``.actor.npz`` (:func:`agents.learned.actor.actor_path`).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "sac_puma.zip"
 
 

@@ -5,7 +5,7 @@ rl-baselines3-zoo.
 Each entry of :data:`HYPERPARAMS` is a named configuration with these parts:
 
 ``env``
-    How the agent meets ``PumaFaulty-v0`` (see :mod:`agents.sac`): the control period
+    How the agent meets ``PumaFaulty-v0`` (see :mod:`agents.learned`): the control period
     ``control_dt`` (s; the torque is held for ``control_dt / dt`` simulation steps), the
     ``base`` controller the agent corrects (``"ctc"``: computed torque with the nominal model;
     ``None``: the agent commands the whole torque), the bound ``action_limit`` of what the
@@ -13,8 +13,7 @@ Each entry of :data:`HYPERPARAMS` is a named configuration with these parts:
     as weights of a mixture (``"randomized"`` draws :func:`puma_env.scenarios.randomized` at
     every reset, with the keyword arguments ``randomized``; ``"paper"`` and ``"nominal"`` are
     the named scenarios), and ``reward_scale`` and ``reward_clip``, the scaling and clipping of
-    the env's reward for the learner only (see :class:`agents.sac.wrappers.LearnerReward`;
-    logged returns stay in the env's units).
+    the env's reward for the learner only (logged returns stay in the env's units).
 ``validation``
     ``count`` scenarios drawn from the training mixture with the seeds ``seed + i``: the
     held-out set on which the shipped model is selected.
@@ -25,8 +24,8 @@ Each entry of :data:`HYPERPARAMS` is a named configuration with these parts:
 ``sac``
     Keyword arguments of :class:`stable_baselines3.SAC`, as the zoo's YAML files give them.
 
-The values and their reasons are in ``docs/sac.md``; ``puma-train-sac --config NAME`` picks an
-entry and the command-line options override single values.
+The values and their reasons are in ``docs/learned.md``; the trainer picks an entry
+and its command-line options override single values.
 """
 
 from __future__ import annotations
@@ -216,7 +215,7 @@ def resolve_spec(env_config: Mapping[str, Any], torque_limit: ArrayLike) -> Agen
 #: it, so the error it builds costs every policy alike and teaches the critic nothing about the
 #: torque; when this was chosen a lock could last to the end of the episode, and such episodes
 #: cost up to 4e7 under computed torque, against 1e3-1e5 for most others. (Locks now release
-#: after at most 1 s; whether to train with them is open, see docs/sac.md.)
+#: after at most 1 s; whether to train with them is open, see docs/learned.md.)
 NO_LOCK: dict[str, Any] = {"fault_kinds": ["bias", "loss_of_effectiveness", "incipient"]}
 
 HYPERPARAMS: dict[str, dict[str, Any]] = {

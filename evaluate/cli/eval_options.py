@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import agents
-from agents.sac.policy import DEFAULT_MODEL_PATH
+from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.reporting import tables
 from evaluate.studies.leaderboard import Row
 from puma_env import scenarios

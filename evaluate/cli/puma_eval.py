@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import agents
-from agents.sac.policy import DEFAULT_MODEL_PATH
+from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.cli import eval_options
 from evaluate.cli.eval_options import default_controllers
 from evaluate.reporting import matlab, summary, tables
