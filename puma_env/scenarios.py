@@ -6,6 +6,7 @@ reasons. All of them can be overridden with :meth:`Scenario.replace` or a JSON f
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Mapping
 from typing import Any, Callable
@@ -23,7 +24,7 @@ from puma_env.sensors import (SENSOR_FAULT_KINDS, SensorBias, SensorDrift, Senso
                               SensorFault, StuckSensor)
 
 __all__ = ["MAX_DRAWS", "PAPER_DURATION", "PAPER_PAYLOAD", "PAPER_Q0_DEG", "PAPER_Q_FINAL_DEG",
-           "PAPER_T_FINAL", "RANDOMIZED", "ScenarioSpec", "available", "get", "nominal", "paper",
+           "PAPER_T_FINAL", "RANDOMIZED", "ScenarioMix", "ScenarioSpec", "available", "get", "nominal", "paper",
            "randomized", "resolve"]
 
 #: q(0) of the paper, section 4 (deg), Unimation convention.
@@ -330,3 +331,46 @@ def resolve(spec: ScenarioSpec) -> Scenario | Callable[[np.random.Generator], Sc
                          f"{RANDOMIZED!r} nor a .json file")
     raise ValueError(f"scenario must be a Scenario, dict, JSON path, name or sampler, got "
                      f"{spec!r}")
+
+
+class ScenarioMix:
+    """A scenario sampler for domain randomisation: a weighted mixture of scenario sources.
+
+    Each draw picks a source by weight, then returns it (a fixed scenario) or draws from it
+    (a sampler) with the same generator. Pass it wherever a sampler is taken (a ``scenario=``
+    of ``gymnasium.make_vec("PumaFaulty-v0", ...)``).
+
+    Parameters
+    ----------
+    weights : mapping of str to float
+        Scenario source -> weight: anything :func:`resolve` takes by name (``"paper"``,
+        ``"nominal"``, ``"randomized"``: a fresh :func:`randomized` draw, or a JSON path).
+    randomized_kwargs : mapping or None
+        Keyword arguments of :func:`randomized` for the ``"randomized"`` source (its
+        defaults when None), e.g. ``{"fault_kinds": ["bias", "incipient"]}``.
+
+    Examples
+    --------
+    >>> mix = ScenarioMix({"nominal": 1.0, "randomized": 3.0}, {"max_faults": 1})
+    >>> mix(np.random.default_rng(0)).name in ("nominal", "randomized")
+    True
+    """
+
+    def __init__(self, weights: Mapping[str, float],
+                 randomized_kwargs: Mapping[str, Any] | None = None) -> None:
+        if not weights or any(not (np.isfinite(w) and w >= 0.0) for w in weights.values()) \
+                or sum(weights.values()) <= 0.0:
+            raise ValueError(f"scenario weights must be non-negative with a positive sum, "
+                             f"got {dict(weights)}")
+        kwargs = dict(randomized_kwargs or {})
+        if "fault_kinds" in kwargs:
+            kwargs["fault_kinds"] = tuple(kwargs["fault_kinds"])
+        names = list(weights)
+        self._sources = [functools.partial(randomized, **kwargs)
+                         if name == RANDOMIZED else resolve(name) for name in names]
+        w = np.asarray([weights[n] for n in names], dtype=np.float64)
+        self._p = w / w.sum()
+
+    def __call__(self, rng: np.random.Generator) -> Scenario:
+        source = self._sources[int(rng.choice(len(self._sources), p=self._p))]
+        return source if isinstance(source, Scenario) else source(rng)

@@ -161,6 +161,18 @@ def test_resolve_reads_every_kind_of_scenario_argument(tmp_path):
         scenarios.resolve(str(tmp_path / "missing.json"))
 
 
+def test_scenario_mix_draws_by_weight_and_passes_the_options_to_randomized():
+    mix = scenarios.ScenarioMix({"nominal": 1.0, "paper": 3.0})
+    rng = np.random.default_rng(0)
+    names = [mix(rng).name for _ in range(400)]
+    assert 0.65 < names.count("paper") / 400 < 0.85
+    biased = scenarios.ScenarioMix({"randomized": 1.0}, {"fault_kinds": ["bias"]})
+    assert {type(f) for s in range(5) for f in biased(np.random.default_rng(s)).faults} \
+        <= {BiasFault}
+    with pytest.raises(ValueError, match="non-negative"):
+        scenarios.ScenarioMix({"nominal": -1.0})
+
+
 def test_randomized_is_reproducible():
     a = scenarios.randomized(np.random.default_rng(7))
     b = scenarios.randomized(np.random.default_rng(7))
