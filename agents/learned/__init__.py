@@ -1,9 +1,14 @@
-"""Learned agents: a trained model as a policy (:mod:`agents.learned.policy`, registered as
-``"sac"``), its numpy actor (:mod:`~agents.learned.actor`) and what fixes how it meets the env
-(:mod:`~agents.learned.spec`).
+"""Learned agents on any registered controller: the spec of how an agent meets the env
+(:mod:`agents.learned.spec`), its features (:mod:`~agents.learned.features`), the chain from
+decisions to torques (:mod:`~agents.learned.chain`), the numpy actor of a trained model
+(:mod:`~agents.learned.actor`) and the model as a policy (:mod:`~agents.learned.policy`).
 
-``import agents`` imports only the policy and what it needs, never stable-baselines3. How the
-agent meets the env, and why: ``docs/learned.md``.
+Importing the package registers the shipped SAC model as ``"sac"`` and every model of
+``agents/models/`` whose metadata has a ``"register_as"`` entry
+(:func:`agents.learned.policy.register_models`); it imports no
+stable-baselines3. How an agent meets the env, and why: ``docs/learned.md``.
 """
 
-from agents.learned import policy  # noqa: F401  (registers "sac")
+from agents.learned import policy
+
+policy.register_models(policy.MODELS_DIR)

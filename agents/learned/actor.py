@@ -1,9 +1,9 @@
-"""The deterministic actor of a trained SAC model in plain numpy: exported once from the
-stable-baselines3 zip (:func:`export_actor`), evaluated without torch (:class:`NumpyActor`),
-and chosen between the two at load time (:func:`load_actor`).
+"""The deterministic actor of a trained SAC, TD3 or PPO model in plain numpy: exported once
+from the stable-baselines3 zip (:func:`export_actor`), evaluated without torch
+(:class:`NumpyActor`), and chosen between the two at load time (:func:`load_actor`).
 
-stable-baselines3 and torch are imported only by :func:`export_actor` and by the torch
-backend of :func:`load_actor`.
+stable-baselines3 and torch are imported only by :func:`export_actor`, :func:`algorithm_class`
+and the torch backend of :func:`load_actor`.
 """
 
 from __future__ import annotations
@@ -17,17 +17,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import threads_for
+from agents.learned.spec import ALGORITHMS, AgentSpec
 from puma_env.jit import NUMBA_AVAILABLE, jit_kernel, run_in_blocks
 from puma_env.typing import FloatArray
 
 if TYPE_CHECKING:
-    from stable_baselines3 import SAC
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["ACTOR_FORMAT", "BACKENDS", "NumpyActor", "actor_path", "export_actor",
-           "load_actor"]
+__all__ = ["ACTOR_FORMAT", "BACKENDS", "NumpyActor", "actor_path", "algorithm_class",
+           "export_actor", "load_actor"]
 
-#: Version of the ``.actor.npz`` layout written by :func:`export_actor`.
-ACTOR_FORMAT = 1
+#: Version of the ``.actor.npz`` layout written by :func:`export_actor`: 2 adds ``squash``
+#: (False for PPO's clipped Gaussian mean); format 1 (SAC only, squashed) is still read.
+ACTOR_FORMAT = 2
+_READABLE_FORMATS = (1, 2)
 
 #: Activations of SB3's MLPs that :class:`NumpyActor` evaluates: torch class name -> the
 #: code of :func:`dense_rows` (IDENTITY is for none, TANH also squashes the action).
@@ -44,23 +47,100 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def export_actor(model_path: str | Path, agent: SAC | None = None) -> Path:
-    """Write the deterministic actor of a saved SAC model as numpy arrays beside its zip.
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+    """stable-baselines3's class of ``algo`` (one of :data:`agents.learned.spec.ALGORITHMS`)."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
+    import stable_baselines3
 
-    The file :func:`actor_path` holds, in float32, the weights and biases of the Linear layers
-    of SB3's ``actor.latent_pi`` (``hidden_{i}_weight``, ``hidden_{i}_bias``) and of
-    ``actor.mu``, the activation's name, the bounds of the model's action space (for SB3's
-    ``unscale_action``) and the SHA-256 of the zip, so that :class:`SACPolicy` can tell a stale
-    export. The deterministic action is ``tanh(mu(latent_pi(features)))``; ``log_std`` and the
-    critics are not needed and not written.
+    return getattr(stable_baselines3, algo.upper())
+
+
+def _linears(modules: list[Any], activation_fn: type, where: str) -> list[Any]:
+    """The Linear layers of ``[Linear, activation, Linear, activation, ...]`` (SB3's
+    ``create_mlp`` without extra modules)."""
+    import torch
+
+    if len(modules) % 2 or not all(
+            isinstance(linear, torch.nn.Linear) and type(act) is activation_fn
+            for linear, act in zip(modules[::2], modules[1::2])):
+        raise ValueError(f"export_actor: {where} must alternate Linear and "
+                         f"{activation_fn.__name__} layers, got {modules}")
+    return modules[::2]
+
+
+def _actor_layers(agent: BaseAlgorithm) -> tuple[list[Any], Any, str, bool]:
+    """The deterministic actor of an SB3 model: its hidden Linear layers, its output Linear
+    layer, the hidden activation's name, and whether the output is squashed by tanh (SAC,
+    TD3) rather than clipped (PPO's Gaussian mean)."""
+    import torch
+    from stable_baselines3.common.distributions import (DiagGaussianDistribution,
+                                                        SquashedDiagGaussianDistribution)
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    policy = agent.policy
+    if isinstance(policy, SACPolicy):  # tanh(mu(latent_pi(x)))
+        actor = policy.actor
+        if actor.use_sde:
+            raise ValueError("export_actor: gSDE actors (use_sde=True) are not supported")
+        extractor, activation_fn = actor.features_extractor, actor.activation_fn
+        hidden = _linears(list(actor.latent_pi), activation_fn, "the actor's latent_pi")
+        output, squash = actor.mu, True
+    elif isinstance(policy, TD3Policy):  # mu = [Linear, act, ..., Linear, Tanh]
+        actor = policy.actor
+        extractor, activation_fn = actor.features_extractor, actor.activation_fn
+        modules = list(actor.mu)
+        if len(modules) < 2 or not isinstance(modules[-1], torch.nn.Tanh):
+            raise ValueError(f"export_actor: the TD3 actor must end in Linear and Tanh, got "
+                             f"{actor.mu}")
+        hidden = _linears(modules[:-2], activation_fn, "the actor's mu")
+        output, squash = modules[-2], True
+    elif isinstance(policy, ActorCriticPolicy):  # the mean of action_net(policy_net(x))
+        if type(policy.action_dist) is not DiagGaussianDistribution \
+                or isinstance(policy.action_dist, SquashedDiagGaussianDistribution):
+            raise ValueError(f"export_actor: only PPO's diagonal Gaussian policy is supported "
+                             f"(no gSDE), got {type(policy.action_dist).__name__}")
+        extractor, activation_fn = policy.pi_features_extractor, policy.activation_fn
+        hidden = _linears(list(policy.mlp_extractor.policy_net), activation_fn,
+                          "the policy's mlp_extractor.policy_net")
+        output, squash = policy.action_net, False
+    else:
+        raise ValueError(f"export_actor: {type(policy).__name__} is not a policy of "
+                         f"{', '.join(a.upper() for a in ALGORITHMS)}")
+    if not isinstance(extractor, FlattenExtractor):
+        raise ValueError(f"export_actor: only the flatten features extractor is supported, "
+                         f"got {type(extractor).__name__}")
+    activation = activation_fn.__name__
+    if activation not in _ACTIVATIONS:
+        raise ValueError(f"export_actor: activation {activation} not supported; "
+                         f"supported: {sorted(_ACTIVATIONS)}")
+    return hidden, output, activation, squash
+
+
+def export_actor(model_path: str | Path, agent: BaseAlgorithm | None = None) -> Path:
+    """Write the deterministic actor of a saved SAC, TD3 or PPO model as numpy arrays beside
+    its zip.
+
+    The file :func:`actor_path` holds, in float32, the weights and biases of the actor's
+    hidden Linear layers (``hidden_{i}_weight``, ``hidden_{i}_bias``) and of its output layer
+    (``mu_weight``, ``mu_bias``), the hidden activation's name, ``squash``, the bounds of the
+    model's action space and the SHA-256 of the zip, so that a stale export is told. The
+    deterministic action is, as SB3's ``predict(deterministic=True)``: SAC
+    ``tanh(mu(latent_pi(x)))`` and TD3 the actor's tanh output (``squash``), unscaled to the
+    action space; PPO the Gaussian mean, clipped to the action space. Log-stds and critics are
+    not written.
 
     Parameters
     ----------
     model_path : str or Path
-        The model's zip, as saved by ``SAC.save``.
-    agent : stable_baselines3.SAC or None
+        The model's zip, as saved by SB3's ``save``.
+    agent : stable_baselines3 model or None
         The model itself if already in memory (it must be the one saved at ``model_path``);
-        loaded from the zip when None (needs stable-baselines3 and torch).
+        loaded from the zip when None, with the algorithm of the spec in its metadata
+        (:meth:`AgentSpec.from_model`; needs stable-baselines3 and torch).
 
     Returns
     -------
@@ -69,41 +149,24 @@ def export_actor(model_path: str | Path, agent: SAC | None = None) -> Path:
     """
     model_path = Path(model_path)
     if agent is None:
-        from stable_baselines3 import SAC
-
-        agent = SAC.load(model_path, device="cpu")
+        agent = algorithm_class(AgentSpec.from_model(model_path).algo).load(model_path,
+                                                                          device="cpu")
     import stable_baselines3
     import torch
-    from stable_baselines3.common.torch_layers import FlattenExtractor
 
-    actor = agent.policy.actor
-    if actor.use_sde:
-        raise ValueError("export_actor: gSDE actors (use_sde=True) are not supported")
-    if not isinstance(actor.features_extractor, FlattenExtractor):
-        raise ValueError(f"export_actor: only the flatten features extractor is supported, "
-                         f"got {type(actor.features_extractor).__name__}")
-    activation = actor.activation_fn.__name__
-    if activation not in _ACTIVATIONS:
-        raise ValueError(f"export_actor: activation {activation} not supported; "
-                         f"supported: {sorted(_ACTIVATIONS)}")
-    modules = list(actor.latent_pi)
-    # create_mlp without extra modules: Linear, activation, Linear, activation, ...
-    if len(modules) % 2 or not all(
-            isinstance(linear, torch.nn.Linear) and type(act) is actor.activation_fn
-            for linear, act in zip(modules[::2], modules[1::2])):
-        raise ValueError(f"export_actor: latent_pi must alternate Linear and {activation} "
-                         f"layers, got {actor.latent_pi}")
+    hidden, output, activation, squash = _actor_layers(agent)
 
     def array(tensor: Any) -> NDArray[np.float32]:
         return tensor.detach().cpu().numpy().astype(np.float32)
 
     arrays: dict[str, Any] = {}
-    for i, linear in enumerate(modules[::2]):
+    for i, linear in enumerate(hidden):
         arrays[f"hidden_{i}_weight"] = array(linear.weight)
         arrays[f"hidden_{i}_bias"] = array(linear.bias)
     arrays.update(
         format=np.array(ACTOR_FORMAT), activation=np.array(activation),
-        mu_weight=array(actor.mu.weight), mu_bias=array(actor.mu.bias),
+        squash=np.array(squash), policy=np.array(type(agent.policy).__name__),
+        mu_weight=array(output.weight), mu_bias=array(output.bias),
         action_low=np.asarray(agent.action_space.low, dtype=np.float32),
         action_high=np.asarray(agent.action_space.high, dtype=np.float32),
         source_sha256=np.array(_sha256(model_path)),
@@ -147,15 +210,16 @@ def _activate(x: FloatArray, code: int) -> FloatArray:
 
 
 class NumpyActor:
-    """The deterministic SAC actor of an ``.actor.npz`` (see :func:`export_actor`), in numpy.
+    """The deterministic actor of an ``.actor.npz`` (see :func:`export_actor`), in numpy.
 
-    ``predict(features)`` is SB3's ``SAC.predict(features, deterministic=True)``: the MLP
-    (float32 weights), ``tanh``, then SB3's ``unscale_action`` to the model's action space
-    (float32 arithmetic, as SB3 does it). Only numpy (and numba, for speed) is needed. The
-    layers are evaluated in float64 by :func:`dense_rows`, each row's sums in a fixed order,
-    and the squashed action rounded to float32 once, so an arm's action is the same alone
-    and in a batch of 1000 (BLAS sums in an order that depends on the batch's shape). The
-    actions agree with SB3's float32 forward to float32 rounding (~1e-7), not bit for bit.
+    ``predict(features)`` is SB3's ``predict(features, deterministic=True)`` of the exported
+    SAC, TD3 or PPO model: the MLP (float32 weights), then for SAC and TD3 ``tanh`` and SB3's
+    ``unscale_action`` to the model's action space, for PPO a clip to it (float32 arithmetic,
+    as SB3 does it). Only numpy (and numba, for speed) is needed. The layers are evaluated in
+    float64 by :func:`dense_rows`, each row's sums in a fixed order, and the output rounded to
+    float32 once, so an arm's action is the same alone and in a batch of 1000 (BLAS sums in an
+    order that depends on the batch's shape). The actions agree with SB3's float32 forward to
+    float32 rounding (~1e-7), not bit for bit.
 
     Parameters
     ----------
@@ -166,13 +230,16 @@ class NumpyActor:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         with np.load(self.path, allow_pickle=False) as data:
-            if int(data["format"]) != ACTOR_FORMAT:
+            if int(data["format"]) not in _READABLE_FORMATS:
                 raise ValueError(f"{self.path}: actor format {int(data['format'])}, "
-                                 f"expected {ACTOR_FORMAT}")
+                                 f"expected one of {_READABLE_FORMATS}")
             self.activation = str(data["activation"])
             if self.activation not in _ACTIVATIONS:
                 raise ValueError(f"{self.path}: unsupported activation {self.activation}")
-            n = sum(1 for key in data.files if key.endswith("_weight")) - 1
+            #: Whether the output is squashed by tanh and unscaled (SAC, TD3) or clipped (PPO).
+            self.squash = bool(data["squash"]) if "squash" in data.files else True
+            n = sum(1 for key in data.files if key.startswith("hidden_")
+                    and key.endswith("_weight"))
             # (W.T, b): row-vector features times W.T, as torch's Linear computes x W^T + b
             self.hidden = [(_float64(data[f"hidden_{i}_weight"].T),
                             _float64(data[f"hidden_{i}_bias"])) for i in range(n)]
@@ -180,8 +247,9 @@ class NumpyActor:
             self.low, self.high = data["action_low"], data["action_high"]
             self.source_sha256 = str(data["source_sha256"])
         code = _ACTIVATIONS[self.activation]
-        #: (W^T, b, activation code) per layer, the squashing tanh on the last.
-        self.layers = [(w, b, code) for w, b in self.hidden] + [(*self.mu, TANH)]
+        #: (W^T, b, activation code) per layer; on the last, tanh if squashed, else none.
+        self.layers = [(w, b, code) for w, b in self.hidden] + [
+            (*self.mu, TANH if self.squash else IDENTITY)]
 
     @property
     def input_size(self) -> int:
@@ -189,7 +257,8 @@ class NumpyActor:
         return (self.hidden[0][0] if self.hidden else self.mu[0]).shape[0]
 
     def forward(self, features: ArrayLike) -> NDArray[np.float32]:
-        """Squashed deterministic action in [-1, 1], ``tanh(mu(latent_pi(x)))``, float32.
+        """The network's output, float32: the squashed action in [-1, 1] (SAC, TD3) or the
+        Gaussian mean (PPO).
 
         One compiled pass per layer over the rows (:func:`dense_rows`), with the products of a
         row summed in a fixed order, so an action never depends on the batch around it; no
@@ -212,23 +281,28 @@ class NumpyActor:
         """SB3's ``predict`` for one (n,) or a batch (m, n) of features; deterministic only."""
         if not deterministic:
             raise ValueError("NumpyActor has only the deterministic action")
-        squashed = self.forward(observation)
-        # stable_baselines3 BasePolicy.unscale_action, in the same float32 arithmetic
-        return self.low + (0.5 * (squashed + 1.0) * (self.high - self.low)), state
+        output = self.forward(observation)
+        # stable_baselines3 BasePolicy.predict: unscale_action if squashed, else np.clip, in
+        # the same float32 arithmetic
+        if self.squash:
+            return self.low + (0.5 * (output + 1.0) * (self.high - self.low)), state
+        return np.clip(output, self.low, self.high), state
 
 
-#: Where the actor runs (:func:`load_actor`, ``SACPolicy(backend=...)``).
+#: Where the actor runs (:func:`load_actor`, ``LearnedPolicy(backend=...)``).
 BACKENDS = ("auto", "numpy", "torch")
 
 
-def load_actor(model_path: str | Path, backend: str = "auto", device: str = "cpu"
-               ) -> tuple[str, Any]:
+def load_actor(model_path: str | Path, backend: str = "auto", device: str = "cpu",
+               algo: str | None = None) -> tuple[str, Any]:
     """The actor of a model zip: ``(backend, object with SB3's predict)``.
 
     ``"numpy"``: the :class:`NumpyActor` of the ``.actor.npz`` beside the zip (no torch);
-    ``"torch"``: ``SAC.load`` of the zip (needs the ``rl`` extra); ``"auto"``: numpy if the
-    export exists and was made from this zip (same SHA-256), otherwise torch, with a warning
-    when the export is stale. A zip may be absent when its export is present.
+    ``"torch"``: the zip loaded by stable-baselines3 (the ``rl`` extra), with the class of
+    ``algo`` (:func:`algorithm_class`; when None, the algorithm of the spec in the model's
+    metadata); ``"auto"``: numpy if the export exists and was made from this zip (same
+    SHA-256), otherwise torch, with a warning when the export is stale. A zip may be absent
+    when its export is present.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -246,6 +320,6 @@ def load_actor(model_path: str | Path, backend: str = "auto", device: str = "cpu
     elif backend == "numpy":
         raise FileNotFoundError(f"no exported actor {exported} beside {model_path}; write "
                                 f"it with agents.learned.actor.export_actor")
-    from stable_baselines3 import SAC
-
-    return "torch", SAC.load(model_path, device=device)
+    if algo is None:
+        algo = AgentSpec.from_model(model_path).algo
+    return "torch", algorithm_class(algo).load(model_path, device=device)

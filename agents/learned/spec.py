@@ -1,56 +1,43 @@
-"""What fixes an SAC agent: how it meets the env (:class:`AgentSpec`, :class:`Features`) and the
-hyperparameter table of its training runs (:data:`HYPERPARAMS`), in the manner of
-rl-baselines3-zoo.
+"""What fixes a learned agent: how its actions become torques and raw observations its
+features (:class:`AgentSpec`), where that is recorded beside a model (:func:`read_metadata`,
+:func:`write_metadata`), and the default hyperparameters of each algorithm
+(:data:`DEFAULT_HYPERPARAMS`, :func:`default_hyperparams`).
 
-Each entry of :data:`HYPERPARAMS` is a named configuration with these parts:
-
-``env``
-    How the agent meets ``PumaFaulty-v0`` (see :mod:`agents.learned`): the control period
-    ``control_dt`` (s; the torque is held for ``control_dt / dt`` simulation steps), the
-    ``base`` controller the agent corrects (``"ctc"``: computed torque with the nominal model;
-    ``None``: the agent commands the whole torque), the bound ``action_limit`` of what the
-    agent adds (N m, per joint; ``None``: the env's torque limit), the training ``scenarios``
-    as weights of a mixture (``"randomized"`` draws :func:`puma_env.scenarios.randomized` at
-    every reset, with the keyword arguments ``randomized``; ``"paper"`` and ``"nominal"`` are
-    the named scenarios), and ``reward_scale`` and ``reward_clip``, the scaling and clipping of
-    the env's reward for the learner only (logged returns stay in the env's units).
-``validation``
-    ``count`` scenarios drawn from the training mixture with the seeds ``seed + i``: the
-    held-out set on which the shipped model is selected.
-``eval_scenarios``
-    The scenarios scored during training (logged and plotted, never used for selection).
-``n_timesteps``
-    Default training length, in agent decisions (not simulation steps).
-``sac``
-    Keyword arguments of :class:`stable_baselines3.SAC`, as the zoo's YAML files give them.
-
-The values and their reasons are in ``docs/learned.md``; the trainer picks an entry
-and its command-line options override single values.
+The spec is written into a model's JSON metadata at training time and read back by
+:class:`agents.learned.policy.LearnedPolicy`, so that scoring replays what training saw. The
+values and their reasons: ``docs/learned.md``.
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import math
-from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers.utils import rescale_box
 from numpy.typing import ArrayLike, NDArray
 
-from agents.policies import Policy
+from agents import registry
 from puma_env.dynamics import ArmModel
-from puma_env.observation import split_observation
 from puma_env.scenario import PlantLimits
-from puma_env.typing import BoolArray, IntArray, Vector3
+from puma_env.typing import FloatArray, Vector3
 
-__all__ = ["FEATURE_CLIP", "FEATURE_SCALES", "FEATURE_SIZE", "HYPERPARAMS", "INTEGRAL_LIMIT",
-           "NO_LOCK", "AgentSpec", "Features", "get_config", "resolve_spec", "unit_bounds"]
+__all__ = ["ALGORITHMS", "DEFAULT_HYPERPARAMS", "DISCOUNT", "FEATURE_CLIP", "FEATURE_SCALES",
+           "INTEGRAL_LIMIT", "RESIDUAL_FRACTION", "TD3_ACTION_NOISE_STD", "AgentSpec",
+           "default_hyperparams", "metadata_path", "read_metadata", "write_metadata"]
+
+#: The stable-baselines3 algorithms a learned agent may be trained with.
+ALGORITHMS = ("sac", "ppo", "td3")
 
 #: Feature -> scale: the agent sees each quantity divided by its scale, clipped to
-#: +-FEATURE_CLIP. The scales are a typical size of each quantity in the benchmark.
+#: +-FEATURE_CLIP. The scales are a typical size of each quantity in the benchmark; the past
+#: errors of :attr:`AgentSpec.history` share the scale of ``"error"``.
 FEATURE_SCALES: dict[str, float] = {
     "error": 0.05,  # rad, e = q_d - q
     "error_rate": 0.5,  # rad/s, e'
@@ -60,52 +47,181 @@ FEATURE_SCALES: dict[str, float] = {
 }
 FEATURE_CLIP = 10.0  # scaled units
 INTEGRAL_LIMIT = 0.5  # rad s, anti-windup clamp of the error integral
-FEATURE_SIZE = 3 * len(FEATURE_SCALES)
+
+#: A residual agent's bound when its spec gives none: this fraction of the plant's torque
+#: limit (200 N m of 400). It covers the paper's bias faults (150-230 N m) while the base keeps
+#: half the range, so a bad correction cannot take the arm over entirely.
+RESIDUAL_FRACTION = 0.5
+
+#: Discount of every algorithm's defaults: a horizon of ~50 decisions = 0.5 s at 10 ms, longer
+#: than a base loop's settling (~0.2 s). The training env's default divergence penalty is
+#: the clipped cost for ever at this discount.
+DISCOUNT = 0.98
+
+#: Keyword arguments of stable-baselines3's SAC, PPO and TD3 (``SAC(env=..., **kwargs)``),
+#: JSON-serialisable; take a copy with :func:`default_hyperparams` (SB3 edits its kwargs).
+#: Reasons in ``docs/learned.md``.
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    # The shipped model's values.
+    "sac": {
+        "policy": "MlpPolicy",
+        "learning_rate": 3e-4,
+        "buffer_size": 100_000,
+        "learning_starts": 2_000,
+        "batch_size": 256,
+        "tau": 0.005,
+        "gamma": DISCOUNT,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "ent_coef": "auto_0.1",  # automatic entropy tuning from 0.1: the rewards are small
+        "policy_kwargs": {"net_arch": [128, 128]},
+    },
+    # On-policy: SB3's [64, 64] Tanh networks; 256 steps per env and rollout.
+    "ppo": {
+        "policy": "MlpPolicy",
+        "learning_rate": 3e-4,
+        "n_steps": 256,
+        "batch_size": 256,
+        "n_epochs": 10,
+        "gamma": DISCOUNT,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+        # std 0.37 of the [-1, 1] action at the start (1 would clip most actions)
+        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+    },
+    # SAC's networks and replay settings, TD3's own delay and target smoothing.
+    "td3": {
+        "policy": "MlpPolicy",
+        "learning_rate": 1e-3,
+        "buffer_size": 100_000,
+        "learning_starts": 2_000,
+        "batch_size": 256,
+        "tau": 0.005,
+        "gamma": DISCOUNT,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_delay": 2,
+        "target_policy_noise": 0.2,
+        "target_noise_clip": 0.5,
+        "policy_kwargs": {"net_arch": [128, 128]},
+    },
+}
+
+#: TD3 explores only through noise added to its actions, which SB3 takes as an object
+#: (``action_noise=NormalActionNoise(np.zeros(3), TD3_ACTION_NOISE_STD * np.ones(3))``), not as
+#: a value of :data:`DEFAULT_HYPERPARAMS`: its standard deviation, in [-1, 1] action units.
+TD3_ACTION_NOISE_STD = 0.1
+
+#: What a spec dict without ``"algo"`` (the format of the shipped SAC model, before the
+#: learned package) means for the fields it lacks.
+_BEFORE_ALGO = {"algo": "sac", "base_gains": None, "history": 0, "previous_action": False}
+_UNIT_LOW, _UNIT_HIGH = np.full(3, -1.0, dtype=np.float32), np.full(3, 1.0, dtype=np.float32)
+
+
+def default_hyperparams(algo: str) -> dict[str, Any]:
+    """A deep copy of the defaults of ``algo`` (:data:`DEFAULT_HYPERPARAMS`).
+
+    Examples
+    --------
+    >>> default_hyperparams("td3")["policy_delay"]
+    2
+    """
+    if algo not in DEFAULT_HYPERPARAMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
+    return copy.deepcopy(DEFAULT_HYPERPARAMS[algo])
 
 
 @dataclass(frozen=True)
 class AgentSpec:
     """Everything that fixes how an agent's actions become torques and observations features.
 
-    Written to the model's JSON metadata at training time and read back by
-    :class:`SACPolicy`, so that scoring replays what training saw.
+    The agent decides every ``control_dt`` seconds; its action in [-1, 1]^3 is clipped and
+    scaled to +-:meth:`action_bound` N m and held; at every simulation step the command is
+    ``base(obs) + correction`` (the correction alone without a base). What it sees is
+    :class:`agents.learned.features.Features`. See ``docs/learned.md``.
 
     Parameters
     ----------
+    algo : str
+        The stable-baselines3 algorithm, one of :data:`ALGORITHMS`.
+    base : str or None
+        A registered controller (a :class:`agents.controller.Controller`, e.g. ``"ctc"``,
+        ``"pid_smc"``) that the agent corrects, or None: the agent commands the whole torque.
+    base_gains : str or None
+        The base's gain set (:mod:`agents.gain_sets`: a shipped name such as ``"tuned"``, or a
+        JSON path); its default gains when None.
     control_dt : float
         Decision period (s); a multiple of the simulation step.
-    base : str or None
-        Base controller (``"ctc"``) or None (the agent commands the whole torque).
-    action_limit : tuple of 3 float
-        Bound of the agent's torque (N m), per joint.
+    action_limit : tuple of 3 float, float or None
+        Bound of the agent's torque (N m), per joint; when None, from the plant's torque
+        limit: all of it without a base, :data:`RESIDUAL_FRACTION` of it for a residual.
+    history : int
+        Number of past decisions whose errors the features hold.
     feature_scales : dict
-        Scales of :class:`Features` (see :data:`FEATURE_SCALES`).
+        Scales of the features (the keys of :data:`FEATURE_SCALES`).
     feature_clip : float
         Clip of the scaled features.
     integral_limit : float
         Clamp of the error integral (rad s).
+    previous_action : bool
+        Whether the features hold the previous action.
+
+    Examples
+    --------
+    >>> spec = AgentSpec("ppo", "pid_smc", "tuned", control_dt=0.01, action_limit=None)
+    >>> spec.steps_per_decision(1e-3), spec.action_bound(PlantLimits()).tolist()
+    (10, [200.0, 200.0, 200.0])
     """
 
-    control_dt: float
+    algo: str
     base: str | None
-    action_limit: Vector3
-    feature_scales: dict[str, float]
+    base_gains: str | None
+    control_dt: float
+    action_limit: Vector3 | None
+    history: int = 2
+    feature_scales: dict[str, float] = field(default_factory=lambda: dict(FEATURE_SCALES))
     feature_clip: float = FEATURE_CLIP
     integral_limit: float = INTEGRAL_LIMIT
+    previous_action: bool = True
 
     def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo must be one of {ALGORITHMS}, got {self.algo!r}")
+        if self.base is not None:
+            try:
+                registry.gains_class_of(self.base)
+            except ValueError as exc:
+                raise ValueError(f"base: {exc}") from None
+        if self.base_gains is not None:
+            if self.base is None:
+                raise ValueError("base_gains needs a base controller (base is None)")
+            object.__setattr__(self, "base_gains", os.fspath(self.base_gains))
         if not (np.isfinite(self.control_dt) and self.control_dt > 0.0):
             raise ValueError(f"control_dt must be a positive number of seconds, "
                              f"got {self.control_dt!r}")
-        if self.base not in (None, "ctc"):
-            raise ValueError(f"base must be 'ctc' or None, got {self.base!r}")
-        limit = np.asarray(self.action_limit, dtype=np.float64)
-        if limit.shape != (3,) or not np.all(np.isfinite(limit)) or np.any(limit <= 0.0):
-            raise ValueError(f"action_limit must be 3 positive numbers (N m), "
-                             f"got {self.action_limit!r}")
-        if set(self.feature_scales) != set(FEATURE_SCALES):
-            raise ValueError(f"feature_scales must have the keys {sorted(FEATURE_SCALES)}, "
-                             f"got {sorted(self.feature_scales)}")
+        if self.action_limit is not None:
+            limit = np.broadcast_to(np.asarray(self.action_limit, dtype=np.float64), (3,))
+            if not np.all(np.isfinite(limit)) or np.any(limit <= 0.0):
+                raise ValueError(f"action_limit must be None or 3 positive numbers (N m), "
+                                 f"got {self.action_limit!r}")
+            object.__setattr__(self, "action_limit", tuple(float(x) for x in limit))
+        if isinstance(self.history, bool) or not isinstance(self.history, int) \
+                or self.history < 0:
+            raise ValueError(f"history must be a whole number >= 0, got {self.history!r}")
+        if set(self.feature_scales) != set(FEATURE_SCALES) or not all(
+                np.isfinite(s) and s > 0.0 for s in self.feature_scales.values()):
+            raise ValueError(f"feature_scales must map {sorted(FEATURE_SCALES)} to positive "
+                             f"numbers, got {self.feature_scales!r}")
+        object.__setattr__(self, "feature_scales",
+                           {key: float(value) for key, value in self.feature_scales.items()})
+        if not (self.feature_clip > 0.0 and self.integral_limit > 0.0):
+            raise ValueError(f"feature_clip and integral_limit must be positive, got "
+                             f"{self.feature_clip!r} and {self.integral_limit!r}")
+        if not isinstance(self.previous_action, bool):
+            raise ValueError(f"previous_action must be a bool, got {self.previous_action!r}")
 
     def steps_per_decision(self, dt: float) -> int:
         """``k = control_dt / dt``, checked to be a whole number of simulation steps."""
@@ -115,177 +231,80 @@ class AgentSpec:
                              f"simulation step dt = {dt} s")
         return k
 
-    def make_base(self, limits: PlantLimits, model: ArmModel | None = None) -> Policy | None:
-        """A fresh base controller with the nominal ``model``, or None."""
+    def make_base(self, limits: PlantLimits, model: ArmModel | None = None,
+                  num_arms: int = 1) -> Any:
+        """A fresh base controller serving ``num_arms`` arms (nominal ``model``), or None."""
         if self.base is None:
             return None
-        from agents.ctc import CTC
+        return registry.make(self.base, gains=self.base_gains, limits=limits, model=model,
+                             num_arms=num_arms)
 
-        return CTC(limits=limits, model=model)
+    def action_bound(self, limits: PlantLimits) -> FloatArray:
+        """The bound of the agent's torque (N m), shape (3,): ``action_limit``, or from the
+        plant's torque limit when it is None (see the class docstring)."""
+        if self.action_limit is not None:
+            return np.array(self.action_limit, dtype=np.float64)
+        fraction = 1.0 if self.base is None else RESIDUAL_FRACTION
+        return fraction * np.asarray(limits.torque_limit, dtype=np.float64)
 
-    def unscale_action(self) -> Any:
-        """Gymnasium's map [-1, 1] -> [-action_limit, action_limit], as RescaleAction does it."""
-        return rescale_box(self.action_box(), *unit_bounds())[2]
+    def unscale_action(self, limits: PlantLimits
+                       ) -> Callable[[ArrayLike], NDArray[np.float32]]:
+        """The map of actions in [-1, 1] (clipped to it) to torques in +-:meth:`action_bound`,
+        float32: Gymnasium's ``rescale_box``, the function of its ``RescaleAction``."""
+        bound = self.action_bound(limits).astype(np.float32)
+        backward = rescale_box(spaces.Box(-bound, bound, dtype=np.float32), _UNIT_LOW,
+                               _UNIT_HIGH)[2]
 
-    def action_box(self) -> spaces.Box:
-        """The agent's torque space (N m), float32."""
-        limit = np.asarray(self.action_limit, dtype=np.float32)
-        return spaces.Box(-limit, limit, dtype=np.float32)
+        def unscale(action: ArrayLike) -> NDArray[np.float32]:
+            return backward(np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0))
+
+        return unscale
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-serialisable dictionary."""
         data = asdict(self)
-        data["action_limit"] = list(self.action_limit)
+        data["action_limit"] = None if self.action_limit is None else list(self.action_limit)
         return data
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> AgentSpec:
-        """Inverse of :meth:`to_dict`."""
-        values = dict(data)
-        values["action_limit"] = tuple(float(x) for x in values["action_limit"])
+        """Inverse of :meth:`to_dict`; also reads the spec of a model saved before ``algo``
+        existed (the shipped SAC model): SAC, default base gains, no history, no previous
+        action."""
+        values = {**_BEFORE_ALGO, **data} if "algo" not in data else dict(data)
+        unknown = set(values) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown agent spec keys {sorted(unknown)}")
+        if values.get("action_limit") is not None:
+            values["action_limit"] = tuple(float(x) for x in values["action_limit"])
         return cls(**values)
 
+    @classmethod
+    def from_model(cls, model_path: str | Path) -> AgentSpec:
+        """The spec in the metadata beside a model (:func:`read_metadata`)."""
+        return cls.from_dict(read_metadata(model_path)["spec"])
 
-def unit_bounds() -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """The agent's normalised action bounds, [-1, 1] on each joint (float32)."""
-    return np.full(3, -1.0, dtype=np.float32), np.full(3, 1.0, dtype=np.float32)
+
+def metadata_path(model_path: str | Path) -> Path:
+    """The JSON metadata beside a model: ``sac_puma.zip`` -> ``sac_puma.json``."""
+    return Path(model_path).with_suffix(".json")
 
 
-class Features:
-    """The agent's observation: fixed-scale features of a raw observation, with an integral.
+def read_metadata(model_path: str | Path) -> dict[str, Any]:
+    """The JSON metadata beside a model: ``"spec"`` (:meth:`AgentSpec.to_dict`) and the run's
+    record; FileNotFoundError naming the file when it is missing."""
+    path = metadata_path(model_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no metadata {path} beside the learned model {model_path}")
+    return json.loads(path.read_text())
 
-    ``[e, e', z, q, q_d'] / scales``, clipped to ``+-clip``, float32, where the error integral
-    ``z`` is advanced by ``control_dt * e`` at each call (one call per decision) and clamped
-    to ``+-integral_limit``. :meth:`reset` sets ``z = 0``. One env's observation (15,) gives
-    features (15,); a batch (N, 15) gives (N, 15), with one integral per arm.
+
+def write_metadata(model_path: str | Path, spec: AgentSpec, **record: Any) -> Path:
+    """Write ``{"spec": spec.to_dict(), **record}`` as the JSON metadata beside a model.
+
+    ``record`` is whatever describes the run (JSON values); a ``"register_as"`` entry makes a
+    model in ``agents/models/`` a registered policy (:func:`agents.learned.policy.register_models`).
     """
-
-    def __init__(self, spec: AgentSpec) -> None:
-        self.spec = spec
-        s = spec.feature_scales
-        self._scales = np.repeat([s["error"], s["error_rate"], s["error_integral"], s["q"],
-                                  s["qd_ref"]], 3)
-        self.reset()
-
-    def reset(self, num_arms: int | None = None) -> None:
-        """Clear the error integral: of one env, or of ``num_arms`` arms."""
-        self._integral = np.zeros(3 if num_arms is None else (num_arms, 3))
-
-    def restart(self, mask: BoolArray) -> None:
-        """Clear the error integral of the masked arms."""
-        self._integral[mask] = 0.0
-
-    def __call__(self, obs: ArrayLike, rows: IntArray | None = None
-                 ) -> NDArray[np.float32]:
-        """Features of ``obs``, advancing the integral; of ``obs[rows]`` only when ``rows``
-        (arm indices of a batch) is given."""
-        parts = split_observation(obs if rows is None else np.asarray(obs)[rows])
-        limit = self.spec.integral_limit
-        integral = self._integral if rows is None else self._integral[rows]
-        integral = np.clip(integral + self.spec.control_dt * parts.error, -limit, limit)
-        if rows is None:
-            self._integral = integral
-        else:
-            self._integral[rows] = integral
-        raw = np.concatenate([parts.error, parts.error_rate, integral, parts.q,
-                              parts.qd_ref], axis=-1)
-        clip = self.spec.feature_clip
-        return np.clip(raw / self._scales, -clip, clip).astype(np.float32)
-
-    def space(self) -> spaces.Box:
-        """The features' observation space."""
-        clip = self.spec.feature_clip
-        return spaces.Box(-clip, clip, shape=(FEATURE_SIZE,), dtype=np.float32)
-
-
-def resolve_spec(env_config: Mapping[str, Any], torque_limit: ArrayLike) -> AgentSpec:
-    """The :class:`AgentSpec` of a configuration's ``env`` part (see :data:`HYPERPARAMS`).
-
-    ``action_limit = None`` means the env's ``torque_limit``.
-    """
-    limit = env_config["action_limit"]
-    limit = np.broadcast_to(np.asarray(torque_limit if limit is None else limit,
-                                       dtype=np.float64), (3,))
-    return AgentSpec(control_dt=float(env_config["control_dt"]), base=env_config["base"],
-                     action_limit=tuple(float(x) for x in limit),
-                     feature_scales=dict(FEATURE_SCALES))
-
-
-#: Domain randomisation without lock-in-place faults. While a joint is locked no torque moves
-#: it, so the error it builds costs every policy alike and teaches the critic nothing about the
-#: torque; when this was chosen a lock could last to the end of the episode, and such episodes
-#: cost up to 4e7 under computed torque, against 1e3-1e5 for most others. (Locks now release
-#: after at most 1 s; whether to train with them is open, see docs/learned.md.)
-NO_LOCK: dict[str, Any] = {"fault_kinds": ["bias", "loss_of_effectiveness", "incipient"]}
-
-HYPERPARAMS: dict[str, dict[str, Any]] = {
-    # The shipped model: a bounded correction on top of computed torque control.
-    "residual": {
-        "env": {
-            "control_dt": 0.01,  # s, 10 simulation steps of 1 ms per decision
-            "base": "ctc",
-            "action_limit": 200.0,  # N m, half the torque limit
-            "scenarios": {"randomized": 1.0},
-            "randomized": NO_LOCK,
-            "reward_scale": 0.01,  # a 0.1 rad error on one joint for one decision costs 0.1
-            "reward_clip": 10.0,  # per decision, after scaling: about 1 rad of error
-        },
-        "validation": {"count": 3, "seed": 1_000},
-        "eval_scenarios": ["paper", "nominal"],
-        "n_timesteps": 80_000,
-        "sac": {
-            "policy": "MlpPolicy",
-            "learning_rate": 3e-4,
-            "buffer_size": 100_000,  # the whole run
-            "learning_starts": 2_000,
-            "batch_size": 256,
-            "tau": 0.005,
-            "gamma": 0.98,  # horizon ~50 decisions = 0.5 s
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "ent_coef": "auto_0.1",
-            "policy_kwargs": {"net_arch": [128, 128]},
-        },
-    },
-    # The agent alone commands the whole torque (no base controller).
-    "direct": {
-        "env": {
-            "control_dt": 0.01,
-            "base": None,
-            "action_limit": None,
-            "scenarios": {"randomized": 1.0},
-            "randomized": NO_LOCK,
-            "reward_scale": 0.01,
-            "reward_clip": 10.0,
-        },
-        "validation": {"count": 3, "seed": 1_000},
-        "eval_scenarios": ["paper", "nominal"],
-        "n_timesteps": 200_000,
-        "sac": {
-            "policy": "MlpPolicy",
-            "learning_rate": 3e-4,
-            "buffer_size": 300_000,
-            "learning_starts": 5_000,
-            "batch_size": 256,
-            "tau": 0.01,
-            "gamma": 0.98,
-            "train_freq": 1,
-            "gradient_steps": 1,
-            "ent_coef": "auto_0.1",
-            "policy_kwargs": {"net_arch": [256, 256]},
-        },
-    },
-}
-
-
-def get_config(name: str) -> dict[str, Any]:
-    """A deep copy of the configuration ``name`` of :data:`HYPERPARAMS`.
-
-    Examples
-    --------
-    >>> get_config("residual")["env"]["base"]
-    'ctc'
-    """
-    if name not in HYPERPARAMS:
-        raise ValueError(f"unknown SAC configuration {name!r}; available: {sorted(HYPERPARAMS)}")
-    return copy.deepcopy(HYPERPARAMS[name])
+    path = metadata_path(model_path)
+    path.write_text(json.dumps({"spec": spec.to_dict(), **record}, indent=2) + "\n")
+    return path
