@@ -12,21 +12,26 @@ import shutil
 import subprocess
 import sys
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode, VectorWrapper
 
 import agents
-from agents.learned.actor import NumpyActor, actor_path
+from agents.learned.actor import NumpyActor, actor_path, algorithm_class, export_actor
 from agents.learned.features import Features
 from agents.learned.policy import DEFAULT_MODEL_PATH, LearnedPolicy, register_models
-from agents.learned.spec import (FEATURE_CLIP, FEATURE_SCALES, INTEGRAL_LIMIT, AgentSpec,
+from agents.learned.spec import (ALGORITHMS, FEATURE_CLIP, FEATURE_SCALES, INTEGRAL_LIMIT,
+                                 TD3_ACTION_NOISE_STD, AgentSpec, default_hyperparams,
                                  read_metadata, write_metadata)
-from evaluate.running import episode
+from agents.learned.vec_env import AgentVecEnv, make_training_env
+from evaluate.running import episode, lockstep
 from puma_env import scenarios
 from puma_env.env import PumaFaultyEnv
 from puma_env.faults import BiasFault, LossOfEffectiveness
 from puma_env.payload import PayloadSchedule
 from puma_env.scenario import PlantLimits
+from puma_env.vector_env import PumaFaultyVectorEnv
 
 RL_MISSING = "the rl extra is not installed (pip install -e '.[rl]')"
 
@@ -71,6 +76,41 @@ def rl():
     torch.set_num_threads(threads)
 
 
+def tiny_kwargs(algo):
+    """Small networks and buffers of the defaults of ``algo``, for tests."""
+    kwargs = default_hyperparams(algo)
+    if algo == "ppo":  # PyTorch's own init, not SB3's 0.01 gain: actions far from zero
+        kwargs.update(n_steps=32, batch_size=32, n_epochs=2)
+        kwargs["policy_kwargs"].update(net_arch={"pi": [16, 16], "vf": [16, 16]},
+                                       ortho_init=False)
+    else:
+        kwargs.update(learning_starts=50, batch_size=32, buffer_size=2_000)
+        kwargs["policy_kwargs"]["net_arch"] = [16, 16]
+    return kwargs
+
+
+@pytest.fixture(scope="module")
+def tiny_model(rl, tmp_path_factory):
+    """``make(spec) -> model path``: an untrained model of the spec, saved with its exported
+    actor and its metadata (one per spec in this module)."""
+    made = {}
+
+    def make(spec):
+        key = json.dumps(spec.to_dict(), sort_keys=True)
+        if key not in made:
+            envs = make_training_env(spec, n_envs=1, scenario=SCENARIOS[0])
+            model = algorithm_class(spec.algo)(env=envs, seed=0, device="cpu",
+                                               **tiny_kwargs(spec.algo))
+            path = tmp_path_factory.mktemp(spec.algo) / "model.zip"
+            model.save(path)
+            export_actor(path, model)
+            write_metadata(path, spec, note="untrained, for tests")
+            made[key] = path
+        return made[key]
+
+    return make
+
+
 # --- import -----------------------------------------------------------------------------------
 
 
@@ -84,11 +124,13 @@ def test_import_needs_neither_stable_baselines3_nor_torch():
 
 
 def test_import_agents_and_the_shipped_model_load_the_policy_only():
-    """``import agents`` loads agents.learned.policy, never stable-baselines3 or torch; running
-    the shipped model's exported actor loads neither either."""
+    """``import agents`` loads agents.learned.policy, never the training env,
+    stable-baselines3 or torch; running the shipped model's exported actor loads none of them
+    either."""
     code = ("import sys, agents\n"
             "def loaded():\n"
-            "    return sorted({'stable_baselines3', 'torch', 'puma_env.sb3'} & set(sys.modules))\n"
+            "    return sorted({'stable_baselines3', 'torch', 'agents.learned.vec_env',\n"
+            "                   'puma_env.sb3'} & set(sys.modules))\n"
             "assert 'agents.learned.policy' in sys.modules and not loaded(), loaded()\n"
             "policy = agents.registry.make('sac')\n"
             "for _ in range(20): policy.act([0.01] * 15)\n"
@@ -176,7 +218,246 @@ def test_the_action_bound_defaults_to_the_torque_limit_or_its_residual_fraction(
                                [[200.0, -150.0, 50.0], [200.0, -150.0, 0.0]])
 
 
-# --- the policy -----------------------------------------------------------------------------
+def test_default_hyperparams_are_keyword_arguments_of_each_algorithm(rl):
+    envs = make_training_env(RESIDUAL, n_envs=2, scenario=SCENARIOS[0])
+    for algo in ALGORITHMS:
+        model = algorithm_class(algo)(env=envs, device="cpu", **default_hyperparams(algo))
+        assert model.gamma == default_hyperparams(algo)["gamma"]
+    assert 0.0 < TD3_ACTION_NOISE_STD < 1.0
+    hyper = default_hyperparams("sac")
+    hyper["policy_kwargs"]["net_arch"].append(1)
+    assert default_hyperparams("sac")["policy_kwargs"]["net_arch"] == [128, 128]
+
+
+# --- the training env -------------------------------------------------------------------------
+
+
+def agent_env(spec, scenario, **kwargs):
+    native = PumaFaultyVectorEnv(len(scenario), scenario=scenario,
+                                 autoreset_mode=AutoresetMode.DISABLED)
+    return AgentVecEnv(native, spec, **kwargs)
+
+
+def test_a_step_holds_the_action_sums_the_rewards_and_freezes_the_ended_arms():
+    """Direct torque: the native env stepped by hand with the unscaled action k times is the
+    agent env's step; an arm whose episode ends in the middle of the hold stays there."""
+    spec = AgentSpec("sac", None, None, control_dt=0.01, action_limit=100.0, history=1)
+    pair = [short(0.045), short(0.05)]
+    envs = agent_env(spec, pair)
+    reference = PumaFaultyVectorEnv(2, scenario=pair, autoreset_mode=AutoresetMode.DISABLED)
+    assert envs.single_action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    assert envs.observation_space.shape == (2, 21) and envs.k == 10
+    features, _ = envs.reset(seed=3)
+    reference.reset(seed=3)
+    assert envs.single_observation_space.contains(features[0])
+    action = np.array([[0.3, -0.2, 0.1], [-0.5, 0.4, 0.0]], dtype=np.float32)
+    torque = spec.unscale_action(pair[0].limits)(action).astype(np.float64)
+    np.testing.assert_allclose(torque, 100.0 * action, rtol=1e-6)
+    returns = np.zeros(2)
+    for decision in range(5):
+        features, reward, terminated, truncated, info = envs.step(action)
+        total = np.zeros(2)
+        for _ in range(10):
+            _, r, _, _, expected = reference.step(torque)
+            total += r
+        returns += total
+        np.testing.assert_array_equal(info["env_reward"], total)
+        np.testing.assert_array_equal(info["env_return"], returns)
+        np.testing.assert_array_equal(reward, np.maximum(0.01 * total, -10.0))
+        np.testing.assert_array_equal(info["q"], expected["q"])
+        assert list(truncated) == [decision >= 4, decision >= 4]
+    assert info["time"][0] == pytest.approx(0.045) and info["time"][1] == pytest.approx(0.05)
+    assert not terminated.any()
+
+
+def test_the_learner_reward_is_clipped_and_divergence_costs_the_penalty():
+    envs = agent_env(DIRECT, [scenarios.nominal()], reward_scale=1.0, reward_clip=0.5,
+                     divergence_penalty=7.0)
+    envs.reset(seed=0)
+    terminated = np.zeros(1, dtype=bool)
+    while not terminated.any():  # full torque on every joint: the arm leaves its bounds
+        _, reward, terminated, _, info = envs.step(np.ones((1, 3), np.float32))
+    assert info["diverged"][0] and reward[0] == pytest.approx(-0.5 - 7.0)
+    with pytest.raises(ValueError, match="positive"):
+        agent_env(DIRECT, [scenarios.nominal()], reward_clip=0.0)
+
+
+def test_reset_mask_restarts_the_base_and_features_of_those_arms_only():
+    """Arms are independent: in a batch where arm 0 restarts mid-episode, each arm runs as it
+    would alone (its base's integrals, its features' memory), bit for bit."""
+    spec = AgentSpec("sac", "pid_smc", "tuned", control_dt=0.01, action_limit=None, history=2)
+    pair = [short(0.07), short(0.07)]
+    batch = agent_env(spec, pair)
+    alone = [agent_env(spec, [s]) for s in pair]
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.0, 1.0, (6, 2, 3)).astype(np.float32)
+    features, _ = batch.reset(seed=[0, 1])
+    firsts = [env.reset(seed=i)[0] for i, env in enumerate(alone)]
+    np.testing.assert_array_equal(features, np.concatenate(firsts))
+    for step in range(6):
+        if step == 3:
+            before = features.copy()
+            features, _ = batch.reset(options={"reset_mask": np.array([True, False])})
+            alone[0] = agent_env(spec, [pair[0]])
+            first = alone[0].reset(seed=0)[0]
+            np.testing.assert_array_equal(features[0], first[0])
+            np.testing.assert_array_equal(features[1], before[1])
+        features, reward, *_ = batch.step(actions[step])
+        for i, env in enumerate(alone):
+            each, each_reward, *_ = env.step(actions[step, i:i + 1])
+            np.testing.assert_array_equal(features[i], each[0])
+            assert reward[i] == each_reward[0]
+
+
+def test_the_agent_env_refuses_other_autoreset_modes_and_a_step_before_reset():
+    with pytest.raises(ValueError, match="Disabled"):
+        AgentVecEnv(PumaFaultyVectorEnv(1), RESIDUAL)
+    with pytest.raises(TypeError, match="PumaFaultyVectorEnv"):
+        AgentVecEnv(gym.make_vec("PumaFaulty-v0", num_envs=1, vectorization_mode="sync",
+                                 vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}),
+                    RESIDUAL)
+    envs = agent_env(RESIDUAL, [SCENARIOS[0]])
+    with pytest.raises(gym.error.ResetNeeded):
+        envs.step(np.zeros((1, 3), np.float32))
+    with pytest.raises(ValueError, match="one dt and torque limit"):
+        agent_env(RESIDUAL, [SCENARIOS[0], SCENARIOS[1].replace(dt=2e-3)]).reset()
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_each_algorithm_trains_on_the_batched_env_through_sb3(rl, algo):
+    """A few hundred decisions of SAC, PPO and TD3 on 4 arms whose episodes end at different
+    steps; the buffer holds the true last features of every ended episode."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from puma_env.sb3 import Sb3VecEnv
+
+    spec = AgentSpec(algo, "pid_smc", "tuned", control_dt=0.01, action_limit=None)
+    envs = make_training_env(spec, n_envs=4, scenario=SCENARIOS, seed=0)
+    assert isinstance(envs, Sb3VecEnv) and envs.observation_space.shape == (24,)
+    kwargs = tiny_kwargs(algo)
+    if algo == "td3":
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(3), TD3_ACTION_NOISE_STD * np.ones(3))
+    model = algorithm_class(algo)(env=envs, seed=0, device="cpu", **kwargs)
+    model.learn(total_timesteps=256)
+    assert model.num_timesteps == 256
+    if algo != "ppo":
+        buffer = model.replay_buffer
+        assert buffer.dones[:buffer.size()].astype(bool).any(axis=0).all()  # every arm ended
+        assert np.isfinite(buffer.next_observations[:buffer.size()]).all()
+
+
+# --- the numpy actor --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_the_numpy_actor_is_sb3s_deterministic_action(rl, tiny_model, algo, tmp_path):
+    spec = AgentSpec(algo, "ctc", None, control_dt=0.01, action_limit=None)
+    path = tiny_model(spec)
+    model = algorithm_class(algo).load(path, device="cpu")
+    actor = NumpyActor(actor_path(path))
+    assert actor.input_size == Features(spec).size and actor.squash == (algo != "ppo")
+    features = np.random.default_rng(2).uniform(-FEATURE_CLIP, FEATURE_CLIP, size=(
+        500, actor.input_size)).astype(np.float32)
+    expected = model.predict(features, deterministic=True)[0]
+    actions = actor.predict(features)[0]
+    assert actions.dtype == np.float32 and np.abs(expected).max() > 0.1
+    np.testing.assert_allclose(actions, expected, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(actor.predict(features[7])[0], actions[7])  # batch-free
+    with pytest.raises(ValueError, match="deterministic"):
+        actor.predict(features[0], deterministic=False)
+    # exported from the zip alone (the algorithm from the metadata): the same file
+    for suffix in (".zip", ".json"):
+        shutil.copyfile(path.with_suffix(suffix), tmp_path / f"copy{suffix}")
+    export_actor(tmp_path / "copy.zip")
+    with np.load(actor_path(path)) as a, np.load(tmp_path / "copy.actor.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_a_stale_or_missing_export_falls_back_to_torch_or_raises(rl, tiny_model, tmp_path):
+    path = tiny_model(RESIDUAL)
+    for suffix in (".zip", ".json"):
+        shutil.copyfile(path.with_suffix(suffix), tmp_path / f"model{suffix}")
+    model_path = tmp_path / "model.zip"
+    with pytest.raises(FileNotFoundError, match="export_actor"):
+        agents.registry.make("sac", model_path=model_path, backend="numpy")
+    assert agents.registry.make("sac", model_path=model_path).backend == "torch"
+    with np.load(actor_path(path)) as data:  # an export of some other zip
+        arrays = {key: data[key] for key in data.files}
+    arrays["source_sha256"] = np.array("0" * 64)
+    np.savez(actor_path(model_path), **arrays)
+    with pytest.warns(UserWarning, match="re-export"):
+        assert agents.registry.make("sac", model_path=model_path).backend == "torch"
+    with pytest.raises(ValueError, match="SHA-256"):
+        agents.registry.make("sac", model_path=model_path, backend="numpy")
+    export_actor(model_path)
+    assert agents.registry.make("sac", model_path=model_path).backend == "numpy"
+
+
+# --- the policy: what the judge runs is what training applied ----------------------------------
+
+
+class CommandRecorder(VectorWrapper):
+    """Each arm's torque commands, episode by episode, as the native env takes them."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.episodes = [[] for _ in range(env.num_envs)]
+        self._frozen = np.zeros(env.num_envs, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        mask = (options or {}).get("reset_mask", np.ones(self.num_envs, dtype=bool))
+        for i in np.flatnonzero(mask):
+            self.episodes[i].append([])
+        self._frozen[mask] = False
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, actions):
+        result = self.env.step(actions)
+        for i in np.flatnonzero(~self._frozen):
+            self.episodes[i][-1].append(np.array(actions[i]))
+        self._frozen |= result[2] | result[3]
+        return result
+
+
+@pytest.mark.parametrize("spec", [RESIDUAL, DIRECT], ids=["sac-residual-pid_smc-tuned",
+                                                          "ppo-direct"])
+def test_the_judge_applies_the_torques_of_training_bit_for_bit(rl, tiny_model, spec):
+    """The model driven by its numpy actor in the training env (Sb3VecEnv over AgentVecEnv,
+    arms reset as their episodes end) and the policy the judge builds from the saved model
+    (lockstep.run_batch, and run_episode on the single env) command the same torques at every
+    simulation step of every episode, bit for bit."""
+    from puma_env.sb3 import Sb3VecEnv
+
+    path = tiny_model(spec)
+    actor = NumpyActor(actor_path(path))
+    native = PumaFaultyVectorEnv(len(SCENARIOS), scenario=SCENARIOS,
+                                 autoreset_mode=AutoresetMode.DISABLED)
+    recorder = CommandRecorder(native)
+    envs = Sb3VecEnv(AgentVecEnv(recorder, spec))
+    envs.seed(0)
+    features = envs.reset()
+    for _ in range(16):  # 16 decisions: arm 0 runs 5 episodes and a bit, arm 3 two and a bit
+        features, *_ = envs.step(actor.predict(features)[0])
+
+    tasks = [episode.EpisodeTask("sac", scenario, seed=i, keep_trajectory=True,
+                                 policy_kwargs={"model_path": str(path), "backend": "numpy"})
+             for i, scenario in enumerate(SCENARIOS)]
+    results = lockstep.run_batch(tasks)
+    judged = [r.trajectory.torque_command for r in results]
+    single = episode.run_episode(PumaFaultyEnv(SCENARIOS[1]),
+                                 LearnedPolicy(SCENARIOS[1].limits, model_path=path), seed=1)
+    np.testing.assert_array_equal(single.torque_command, judged[1])
+    for i, episodes in enumerate(recorder.episodes):
+        assert len(episodes) >= 3, "every arm is reset at least twice"
+        for j, commands in enumerate(episodes):
+            applied = np.array(commands).reshape(-1, 3)
+            if j < len(episodes) - 1:  # a whole episode (the judge stops before a diverging
+                # step, training applied it)
+                assert len(applied) - len(judged[i]) == (results[i].status == "diverged")
+            np.testing.assert_array_equal(applied[:len(judged[i])], judged[i][:len(applied)],
+                                          err_msg=f"arm {i}, episode {j}")
 
 
 def test_the_policy_has_the_sb3_predict_and_serves_a_batch():

@@ -1,7 +1,7 @@
 """The one implementation of the way from an agent's decisions to torques (:class:`AgentChain`),
-shared by the training env and the policy that scores a model
-(:class:`agents.learned.policy.LearnedPolicy`), so that scoring replays training by
-construction.
+shared by the training env (:class:`agents.learned.vec_env.AgentVecEnv`) and the policy that
+scores a model (:class:`agents.learned.policy.LearnedPolicy`), so that scoring replays training
+by construction.
 """
 
 from __future__ import annotations
