@@ -218,7 +218,7 @@ def test_a_missing_sac_model_asked_for_is_a_usage_error_naming_the_model(
             puma_eval.main(["--scenario", scenario_file, "--controllers", "test-pd", *args])
         error = capsys.readouterr().err.splitlines()[-1]
         assert exc.value.code == 2 and error == (
-            f"puma-eval: error: SAC cannot be evaluated: FileNotFoundError: no SAC model "
+            f"puma-eval: error: SAC cannot be evaluated: FileNotFoundError: no learned model "
             f"{missing} (nor its exported actor missing.actor.npz)")
 
 
