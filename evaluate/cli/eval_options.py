@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import agents
-from agents.sac.policy import DEFAULT_MODEL_PATH
+from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.reporting import tables
 from evaluate.running.executors import check_executor_options
 from evaluate.studies.leaderboard import Row

@@ -27,12 +27,14 @@ from evaluate.studies.training import (LEARNED_CONTROLLER, TrainingConfig, run_d
                                        train_run)
 from puma_env import suites
 
-__all__ = ["BEST_LAW", "BUDGET", "SEEDS", "SUITE", "analyse", "configurations", "reference_of",
+__all__ = ["BEST_LAW", "BUDGET", "SEEDS", "SUITE", "VALIDATION_EVERY", "analyse", "configurations", "reference_of",
            "run_study", "suite_scores"]
 
-#: Decisions per run (over all envs), the same for every configuration: 500 000 simulation
-#: steps at 1 ms and 10 ms decisions, 50 paper-length episodes.
-BUDGET = 50_000
+#: Decisions per run (over all envs), the same for every configuration: 10 PPO rollouts of
+#: 256 steps on 8 arms, 204 800 simulation steps at 1 ms and 10 ms decisions (20 paper-length
+#: episodes); a validation every 4 096 decisions.
+BUDGET = 20_480
+VALIDATION_EVERY = 4_096
 #: Rank 1 of docs/leaderboard.md: PID-SMC with the tuned gains.
 BEST_LAW = ("pid_smc", "tuned")
 #: Configuration (algo, base, gains) -> seeds: ten for the residuals on the best law, five else.
@@ -45,9 +47,12 @@ SUITE = "ftc-v1"
 
 
 def configurations() -> list[TrainingConfig]:
-    """Every run of the study, the residuals on the best law first."""
-    return [TrainingConfig(algo=algo, base=base, base_gains=gains, seed=seed, timesteps=BUDGET)
-            for (algo, base, gains), seeds in SEEDS.items() for seed in seeds]
+    """Every run of the study, seed by seed (seed 0 of every configuration, then seed 1, ...):
+    a study stopped early has as many seeds of each configuration as it could."""
+    return [TrainingConfig(algo=algo, base=base, base_gains=gains, seed=seed, timesteps=BUDGET,
+                           validation_every=VALIDATION_EVERY)
+            for seed in range(max(len(s) for s in SEEDS.values()))
+            for (algo, base, gains), seeds in SEEDS.items() if seed in seeds]
 
 
 def run_study(out: str | os.PathLike[str], *, executor: Executor | None = None,

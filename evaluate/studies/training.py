@@ -32,7 +32,7 @@ from evaluate.running.episode import EpisodeTask
 from evaluate.scoring.cost import episode_cost, geometric_mean
 from evaluate.studies import montecarlo
 from puma_env import scenarios
-from puma_env.scenario import Scenario
+from puma_env.scenario import PlantLimits, Scenario
 
 __all__ = ["LEARNED_CONTROLLER", "TRAINING_TAG", "VALIDATION_TAG", "TrainingConfig",
            "TrainingInterrupted", "run_directory", "train_run", "training_env_seed",
@@ -41,8 +41,9 @@ __all__ = ["LEARNED_CONTROLLER", "TRAINING_TAG", "VALIDATION_TAG", "TrainingConf
 #: Entropy tags of the training and validation streams (``SeedSequence([tag, seed])``): no
 #: other study of the project seeds a stream with a list, so none can draw the same scenarios.
 TRAINING_TAG, VALIDATION_TAG = 0x7075_6D61, 0x7661_6C69
-#: The registered factory of a saved model (:class:`agents.learned.policy.LearnedPolicy`).
-LEARNED_CONTROLLER = "learned"
+#: The registered factory of :class:`agents.learned.policy.LearnedPolicy`: with
+#: ``model_path=`` it replays any saved model (SAC, PPO or TD3); alone, the shipped SAC model.
+LEARNED_CONTROLLER = "sac"
 
 
 def training_env_seed(seed: int) -> int:
@@ -162,11 +163,16 @@ def _spec(config: TrainingConfig) -> Any:
 
 
 def _save_model(model: Any, spec: Any, path: Path, training: Mapping[str, Any]) -> None:
-    """``path`` (the SB3 zip), its metadata ``.json`` and its numpy actor ``.actor.npz``."""
+    """``path`` (the SB3 zip), its metadata ``.json`` and its numpy actor ``.actor.npz``. The
+    metadata records the base's gains by value too: a gain set re-tuned later does not
+    silently change what the model was trained on."""
     from agents.learned.actor import export_actor
+    from agents.learned.spec import write_metadata
 
     model.save(path)
-    _write_json(path.with_suffix(".json"), {"spec": spec.to_dict(), "training": dict(training)})
+    base = spec.make_base(PlantLimits())
+    write_metadata(path, spec, training=dict(training),
+                   base_gains_values=None if base is None else base.gains.to_dict())
     export_actor(path, model)
 
 
@@ -324,13 +330,21 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
 
 def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
                defaults: Mapping[str, Any]) -> Any:
-    """A fresh SB3 model of ``config`` (TD3's Gaussian action noise from ``action_noise``)."""
+    """A fresh SB3 model of ``config``. Off-policy algorithms take one gradient step per
+    decision (``gradient_steps = n_envs`` unless ``hyperparams`` says otherwise), so the
+    ratio of updates to data does not fall as arms are added; TD3 explores with Gaussian
+    action noise of :data:`agents.learned.spec.TD3_ACTION_NOISE_STD`."""
+    from agents.learned.spec import TD3_ACTION_NOISE_STD
+
     kwargs = copy.deepcopy({**defaults, **config.hyperparams})  # SB3 edits its kwargs
-    sigma = kwargs.pop("action_noise", None)
-    if sigma is not None:
+    if config.algo in ("sac", "td3") and "gradient_steps" not in config.hyperparams:
+        kwargs["gradient_steps"] = config.n_envs * int(kwargs.get("train_freq", 1))
+    if config.algo == "td3":
         from stable_baselines3.common.noise import NormalActionNoise
 
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(3), np.full(3, float(sigma)))
+        sigma = float(config.hyperparams.get("action_noise", TD3_ACTION_NOISE_STD))
+        kwargs.pop("action_noise", None)
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(3), np.full(3, sigma))
     policy = kwargs.pop("policy", "MlpPolicy")
     return algorithm(policy, env, seed=config.seed, device="cpu", verbose=0, **kwargs)
 
