@@ -28,27 +28,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is installed
 
 from evaluate.cli import puma_eval  # noqa: E402
+from evaluate.running.journal import machine  # noqa: E402
 from evaluate.studies import leaderboard  # noqa: E402
 
 DOC = ROOT / "docs" / "leaderboard.md"
 KEPT = ROOT / "docs" / "results" / "leaderboard"
 SUITE = "ftc-v1"
 ARGUMENTS = ["--suite", SUITE, "--gains", "default,tuned"]
-
-
-def machine() -> str:
-    """The CPU, its cores and the load when the run started."""
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        model = platform.processor() or model
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{model}, {os.cpu_count()} cores, load average {load:.1f} at the start (the "
-            f"machine is shared), {platform.system()}, Python {platform.python_version()}")
 
 
 def block(board: dict, where: str) -> str:

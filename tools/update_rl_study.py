@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is inst
 
 from evaluate.reporting.learning import curves_figure, study_markdown  # noqa: E402
 from evaluate.running.executors import open_executor  # noqa: E402
+from evaluate.running.journal import machine  # noqa: E402
 from evaluate.studies import learning  # noqa: E402
 from evaluate.studies.training import run_directory  # noqa: E402
 
@@ -34,19 +35,6 @@ RUNS = ROOT / "docs" / "results" / "rl" / "runs"
 KEPT = ROOT / "docs" / "results" / "rl" / "study.json"
 FIGURE = ROOT / "docs" / "figures" / "rl_learning_curves.png"
 DOC = ROOT / "docs" / "rl.md"
-
-
-def machine() -> str:
-    """The CPU and its cores."""
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores, {platform.system()}"
 
 
 def finished_results() -> list[dict]:

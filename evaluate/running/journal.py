@@ -32,7 +32,8 @@ from evaluate.running.dispatch import task_key
 from evaluate.running.episode import EpisodeTask
 
 __all__ = ["JOURNAL", "RUN_FILE", "RUN_OUTPUTS", "VERSIONED_PACKAGES", "OutputError", "claim",
-           "git_commit", "identity", "record", "versions", "write_atomically", "write_files"]
+           "git_commit", "identity", "machine", "record", "versions", "write_atomically",
+           "write_files"]
 
 #: The claim of a run on its directory: the command and the identity of its tasks.
 RUN_FILE = "run.json"
@@ -152,6 +153,21 @@ def versions() -> dict[str, str]:
         except importlib.metadata.PackageNotFoundError:
             continue
     return found
+
+
+def machine() -> str:
+    """The CPU, its cores and the load now, for a record of where a run took its time."""
+    model = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (f"{model}, {os.cpu_count()} cores, load average {load:.1f} at the start (the "
+            f"machine is shared), {platform.system()}, Python {platform.python_version()}")
 
 
 def git_commit() -> str | None:
