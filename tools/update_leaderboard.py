@@ -15,8 +15,6 @@ renders the table from it. Usage, from the repository root::
 from __future__ import annotations
 
 import json
-import os
-import platform
 import re
 import shutil
 import sys
