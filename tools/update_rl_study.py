@@ -10,6 +10,11 @@ finished run. Usage, from the repository root::
     python tools/update_rl_study.py                      # train what is missing, score, write
     python tools/update_rl_study.py --workers 2          # two runs at a time (Dask LocalCluster)
     python tools/update_rl_study.py --finished-only      # score and write the finished runs only
+    python tools/update_rl_study.py --finished-only --ship   # and ship the validation-chosen run
+
+``--ship`` copies the run chosen on validation alone (:func:`evaluate.studies.learning.
+shipped_choice`) into ``agents/models/`` as a registered policy (its numpy actor and its
+metadata, with ``register_as``), which the leaderboard then scores beside the classical laws.
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ from evaluate.studies.training import run_directory  # noqa: E402
 RUNS = ROOT / "docs" / "results" / "rl" / "runs"
 KEPT = ROOT / "docs" / "results" / "rl" / "study.json"
 FIGURE = ROOT / "docs" / "figures" / "rl_learning_curves.png"
+MODELS = ROOT / "agents" / "models"
+LABELS = {"sac": "SAC", "ppo": "PPO", "td3": "TD3", "pid_smc": "PID-SMC", "ctc": "CTC",
+          "pid": "PID", "nftsmc": "NFTSMC", "aft2ftsmc": "AFT2FTSMC"}
 DOC = ROOT / "docs" / "rl.md"
 
 
@@ -45,10 +53,28 @@ def finished_results() -> list[dict]:
     return results
 
 
+def ship(result: dict) -> str:
+    """Copy a run's selected model into agents/models/ as a registered policy; its name."""
+    config = result["config"]
+    name = f"rl-{config['algo']}-{config['base'] or 'direct'}"
+    label = LABELS[config["algo"]] + (f"+{LABELS.get(config['base'], config['base'])}"
+                                      if config["base"] else " (direct)")
+    run = run_directory(RUNS, learning.TrainingConfig.from_dict(config))
+    metadata = json.loads((run / "selected.json").read_text())
+    metadata["register_as"] = {"name": name, "label": label}
+    metadata["shipped_from"] = {"run": str(run.relative_to(ROOT)), "seed": config["seed"],
+                                "chosen": "the validation-best seed of the configuration with "
+                                          "the best validation IQM over seeds"}
+    (MODELS / f"{name}.json").write_text(json.dumps(metadata, indent=2) + "\n")
+    (MODELS / f"{name}.actor.npz").write_bytes((run / "selected.actor.npz").read_bytes())
+    return name
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--finished-only", action="store_true")
+    parser.add_argument("--ship", action="store_true")
     args = parser.parse_args(argv)
     if not args.finished_only:
         kind = "local" if args.workers == 1 else "dask-local"
@@ -57,6 +83,8 @@ def main(argv: list[str]) -> int:
     results = finished_results()
     if not results:
         raise SystemExit("no finished run to report")
+    if args.ship:
+        print(f"shipped {ship(dict(learning.shipped_choice(results)))} to {MODELS}")
     scores = learning.suite_scores(RUNS, results, workers=1)
     analysis = learning.analyse(results, scores)
     KEPT.parent.mkdir(parents=True, exist_ok=True)

@@ -27,8 +27,8 @@ from evaluate.studies.training import (LEARNED_CONTROLLER, TrainingConfig, run_d
                                        train_run)
 from puma_env import suites
 
-__all__ = ["BEST_LAW", "BUDGET", "SEEDS", "SUITE", "VALIDATION_EVERY", "analyse", "configurations", "reference_of",
-           "run_study", "suite_scores"]
+__all__ = ["BEST_LAW", "BUDGET", "SEEDS", "SUITE", "VALIDATION_EVERY", "analyse",
+           "configurations", "reference_of", "run_study", "shipped_choice", "suite_scores"]
 
 #: Decisions per run (over all envs), the same for every configuration: 10 PPO rollouts of
 #: 256 steps on 8 arms, 204 800 simulation steps at 1 ms and 10 ms decisions (20 paper-length
@@ -174,3 +174,14 @@ def _curve(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "low": None if interval.low is None else float(np.exp(interval.low)),
             "high": None if interval.high is None else float(np.exp(interval.high))})
     return points
+
+
+def shipped_choice(results: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+    """The run that ships, chosen on validation alone: of the configuration with the lowest
+    IQM over its seeds of the validation score, the seed with the lowest validation score."""
+    by_name: dict[str, list[Mapping[str, Any]]] = {}
+    for result in results:
+        by_name.setdefault(result["name"], []).append(result)
+    best = min(by_name.values(), key=lambda runs: interquartile_mean(
+        np.log([r["validation_score"] for r in runs])))
+    return min(best, key=lambda r: r["validation_score"])
