@@ -48,7 +48,8 @@ def study_markdown(analysis: Mapping[str, Mapping[str, Any]]) -> str:
 def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
                   path: str | os.PathLike[str]) -> None:
     """Validation score (IQM over seeds, 95 % interval shaded) against simulation steps and
-    against wall-clock time, one line per configuration, as a PNG."""
+    against wall-clock time, one line per configuration, and each reference controller's own
+    validation score (dashed), as a PNG."""
     figure = Figure(figsize=(11.0, 4.2), layout="constrained")
     FigureCanvasAgg(figure)
     by_steps, by_time = figure.subplots(1, 2, sharey=True)
@@ -63,6 +64,14 @@ def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
             axes.fill_between([p[key] * scale for p in shown], [p["low"] for p in shown],
                               [p["high"] for p in shown], color=line.get_color(), alpha=0.15,
                               linewidth=0)
+    references = {(a["reference"]["controller"], a["reference"]["gains"]):
+                  a["reference_validation_score"] for a in analysis.values()}
+    for (controller, gains), score in references.items():
+        for axes in (by_steps, by_time):
+            axes.axhline(score, color="0.4", linestyle="--", linewidth=1.0)
+        by_time.annotate(f"{controller} ({gains}) alone", (1.0, score),
+                         xycoords=("axes fraction", "data"), ha="right", va="bottom",
+                         fontsize=7, color="0.3")
     by_steps.set_xlabel("simulation steps (millions)")
     by_time.set_xlabel("wall-clock time of a run (min, median over seeds)")
     by_steps.set_ylabel("validation score (rad s, geometric mean of episode costs)")

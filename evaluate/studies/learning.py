@@ -24,7 +24,7 @@ from evaluate.scoring.bootstrap import bootstrap_ci, interquartile_mean
 from evaluate.scoring.seeds import improvement_probability, iqm_interval
 from evaluate.studies import leaderboard
 from evaluate.studies.training import (LEARNED_CONTROLLER, TrainingConfig, run_directory,
-                                       train_run)
+                                       train_run, validation_episodes, validation_score)
 from puma_env import suites
 
 __all__ = ["BEST_LAW", "BUDGET", "SEEDS", "SUITE", "VALIDATION_EVERY", "analyse",
@@ -149,6 +149,9 @@ def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> 
                        None if interval.high is None else float(np.exp(interval.high))],
             "reference": {"controller": base.controller, "gains": base.gains,
                           "score": reference["score"]},
+            "reference_validation_score": validation_score(
+                base.controller, base.policy_kwargs,
+                validation_episodes(config.validation_count))["score"],
             "improvement_probability": p,
             "improvement_ci": [p_interval.low, p_interval.high],
             "decisions": runs[0]["decisions"],

@@ -36,7 +36,7 @@ from puma_env.scenario import PlantLimits, Scenario
 
 __all__ = ["LEARNED_CONTROLLER", "TRAINING_TAG", "VALIDATION_TAG", "TrainingConfig",
            "TrainingInterrupted", "run_directory", "train_run", "training_env_seed",
-           "validation_episodes"]
+           "validation_episodes", "validation_score"]
 
 #: Entropy tags of the training and validation streams (``SeedSequence([tag, seed])``): no
 #: other study of the project seeds a stream with a list, so none can draw the same scenarios.
@@ -176,18 +176,21 @@ def _save_model(model: Any, spec: Any, path: Path, training: Mapping[str, Any]) 
     export_actor(path, model)
 
 
-def _validate(candidate: Path, episodes: list[tuple[Scenario, int]]) -> dict[str, Any]:
-    """The validation score of a saved model: the geometric mean of its episode costs."""
-    tasks = [EpisodeTask(controller=LEARNED_CONTROLLER, scenario=scenario, seed=seed,
-                         episode=i, policy_kwargs={"model_path": str(candidate)})
+def validation_score(controller: str, policy_kwargs: Mapping[str, Any],
+                     episodes: list[tuple[Scenario, int]]) -> dict[str, Any]:
+    """A controller's validation score: the geometric mean of its episode costs on
+    ``episodes`` (and how many it lost); a saved model is ``LEARNED_CONTROLLER`` with its
+    ``model_path``, a base alone its name and gains."""
+    tasks = [EpisodeTask(controller=controller, scenario=scenario, seed=seed, episode=i,
+                         policy_kwargs=dict(policy_kwargs))
              for i, (scenario, seed) in enumerate(episodes)]
     results = run_tasks(tasks)
     costs = [episode_cost(r, s.duration) for r, (s, _) in zip(results, episodes)]
-    lost = sum(r.status != "ok" for r in results)
     errors = sorted({r.error for r in results if r.status == "failed"})
     if errors:
-        raise RuntimeError(f"validation of {candidate} failed: {errors[0]}")
-    return {"score": geometric_mean(costs), "lost": lost}
+        raise RuntimeError(f"validation of {controller} {dict(policy_kwargs)} failed: "
+                           f"{errors[0]}")
+    return {"score": geometric_mean(costs), "lost": sum(r.status != "ok" for r in results)}
 
 
 @contextlib.contextmanager
@@ -283,7 +286,7 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
         candidate = out / "candidate.zip"
         training = {"decisions": int(model.num_timesteps), "config": config.to_dict()}
         _save_model(model, spec, candidate, training)
-        scored = _validate(candidate, episodes)
+        scored = validation_score(LEARNED_CONTROLLER, {"model_path": str(candidate)}, episodes)
         line = {"decisions": int(model.num_timesteps),
                 "simulation_steps": int(model.num_timesteps) * steps_per_decision,
                 "wall_time_s": round(time.perf_counter() - started, 2), **scored}
