@@ -32,7 +32,7 @@ from evaluate.reporting.learning import curves_figure, study_markdown  # noqa: E
 from evaluate.running.executors import open_executor  # noqa: E402
 from evaluate.running.journal import machine  # noqa: E402
 from evaluate.studies import learning  # noqa: E402
-from evaluate.studies.training import run_directory  # noqa: E402
+from evaluate.studies.training import TrainingConfig, run_directory  # noqa: E402
 
 RUNS = ROOT / "docs" / "results" / "rl" / "runs"
 KEPT = ROOT / "docs" / "results" / "rl" / "study.json"
@@ -59,7 +59,7 @@ def ship(result: dict) -> str:
     name = f"rl-{config['algo']}-{config['base'] or 'direct'}"
     label = LABELS[config["algo"]] + (f"+{LABELS.get(config['base'], config['base'])}"
                                       if config["base"] else " (direct)")
-    run = run_directory(RUNS, learning.TrainingConfig.from_dict(config))
+    run = run_directory(RUNS, TrainingConfig.from_dict(config))
     metadata = json.loads((run / "selected.json").read_text())
     metadata["register_as"] = {"name": name, "label": label}
     metadata["shipped_from"] = {"run": str(run.relative_to(ROOT)), "seed": config["seed"],
