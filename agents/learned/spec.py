@@ -61,18 +61,15 @@ DISCOUNT = 0.98
 #: Keyword arguments of stable-baselines3's SAC, PPO and TD3 (``SAC(env=..., **kwargs)``),
 #: JSON-serialisable; take a copy with :func:`default_hyperparams` (SB3 edits its kwargs).
 #: Reasons in ``docs/learned.md``.
+#: The replay settings SAC and TD3 share (the shipped SAC model's).
+_OFF_POLICY: dict[str, Any] = {"policy": "MlpPolicy", "buffer_size": 100_000,
+                               "learning_starts": 2_000, "batch_size": 256, "tau": 0.005,
+                               "gamma": DISCOUNT, "train_freq": 1, "gradient_steps": 1}
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     # The shipped model's values.
     "sac": {
-        "policy": "MlpPolicy",
+        **_OFF_POLICY,
         "learning_rate": 3e-4,
-        "buffer_size": 100_000,
-        "learning_starts": 2_000,
-        "batch_size": 256,
-        "tau": 0.005,
-        "gamma": DISCOUNT,
-        "train_freq": 1,
-        "gradient_steps": 1,
         "ent_coef": "auto_0.1",  # automatic entropy tuning from 0.1: the rewards are small
         "policy_kwargs": {"net_arch": [128, 128]},
     },
@@ -94,15 +91,8 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     },
     # SAC's networks and replay settings, TD3's own delay and target smoothing.
     "td3": {
-        "policy": "MlpPolicy",
+        **_OFF_POLICY,
         "learning_rate": 1e-3,
-        "buffer_size": 100_000,
-        "learning_starts": 2_000,
-        "batch_size": 256,
-        "tau": 0.005,
-        "gamma": DISCOUNT,
-        "train_freq": 1,
-        "gradient_steps": 1,
         "policy_delay": 2,
         "target_policy_noise": 0.2,
         "target_noise_clip": 0.5,
