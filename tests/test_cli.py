@@ -289,8 +289,8 @@ def test_a_first_run_says_numba_is_compiling_and_the_next_does_not(tmp_path):
                                     text=True, timeout=600, check=True) for _ in range(2))
     notice = "puma-eval: compiling numba kernels (first run only)..."
     assert notice in first.stderr
-    assert first.stderr.index(notice) < first.stderr.index("episodes x controllers")
-    assert "compiling" not in second.stderr and "episodes x controllers" in second.stderr
+    assert first.stderr.index(notice) < first.stderr.index("simulated episode-seconds")
+    assert "compiling" not in second.stderr and "simulated episode-seconds" in second.stderr
 
 
 @pytest.mark.parametrize("args, message", [

@@ -223,3 +223,15 @@ def test_several_controllers_in_one_batch_equal_their_own_batches():
     for name in ("pid", "aft2ftsmc", "nftsmc"):
         own = run_batch([t for t in tasks if t.controller == name])
         assert [r.metrics for r in mixed if r.controller == name] == [r.metrics for r in own]
+
+
+def test_progress_reports_add_up_to_the_simulated_time_even_when_episodes_end_early():
+    """The bar of a long study counts simulated seconds: a diverged episode credits the time
+    it will not run, so the reports sum to the tasks' total duration."""
+    study = [(s, k) for s, k in STUDY if s.name in ("diverging", "compressed")]
+    tasks = montecarlo.tasks(["pid"], study)
+    reports: list[float] = []
+    results = run_batch(tasks, on_progress=reports.append)
+    assert {r.status for r in results} == {"ok", "diverged"}
+    assert len(reports) > 2 and all(x >= 0.0 for x in reports)
+    assert sum(reports) == pytest.approx(sum(s.duration for s, _ in study), abs=1e-9)

@@ -149,9 +149,15 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
         for i, key in enumerate(keys):
             results[i] = done.get(key)
     pending = [i for i, r in enumerate(results) if r is None]
-    bar = tqdm(total=len(tasks), initial=len(tasks) - len(pending),
-               desc="episodes x controllers", unit="run", file=sys.stderr, disable=not progress)
+    # The bar counts simulated seconds (summed over episodes): what advances while a batch
+    # runs its episodes in lockstep, so its rate and ETA are true from the first seconds.
+    total = sum(t.scenario.duration for t in tasks)
+    bar = tqdm(total=total * (1.0 + 1e-12), initial=total - sum(
+        tasks[i].scenario.duration for i in pending), desc="simulated episode-seconds",
+        unit="s", file=sys.stderr, disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]{postfix}")
     sink = _open_journal(journal) if journal is not None else None
+    parallel = executor is not None or workers > 1
 
     def collect(index: int, result: EpisodeResult) -> None:
         results[index] = result
@@ -161,11 +167,12 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
             sink.flush()
         if on_result is not None:
             on_result(result)
-        bar.set_postfix_str(f"{result.controller} ep {result.episode}: {result.status}",
-                            refresh=False)
-        bar.update()
+        done = sum(r is not None for r in results)
+        bar.set_postfix_str(f"{done}/{len(tasks)} episodes; {result.controller} ep "
+                            f"{result.episode}: {result.status}", refresh=False)
+        if parallel:  # a unit reports when it ends: its episodes' time at once
+            bar.update(tasks[index].scenario.duration)
 
-    parallel = executor is not None or workers > 1
     size = batch_size
     if parallel and batched:  # a few batches per worker: balanced, and streamed as they end
         size = min(batch_size, max(1, -(-len(pending) // (UNITS_PER_WORKER * workers))))
@@ -178,7 +185,7 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
                 for unit in units:
                     _run_unit([tasks[i] for i in unit], batched,
                               on_result=lambda k, r, unit=unit: collect(unit[k], r),
-                              stopping=stop.requested)
+                              stopping=stop.requested, on_progress=bar.update)
                     stop.check(results)
             else:
                 respawn = None if executor is not None else (
@@ -208,17 +215,21 @@ def _open_journal(path: str | os.PathLike[str]) -> Any:
 
 def _run_unit(tasks: Sequence[EpisodeTask], batched: bool,
               on_result: Callable[[int, EpisodeResult], None] | None = None,
-              stopping: Callable[[], bool] | None = None) -> list[EpisodeResult | None]:
+              stopping: Callable[[], bool] | None = None,
+              on_progress: Callable[[float], None] | None = None) -> list[EpisodeResult | None]:
     """One unit of work, where it runs: import the tasks' plugins, run them (until
-    ``stopping()`` is True, if given)."""
+    ``stopping()`` is True, if given), reporting simulated seconds to ``on_progress``."""
     import_plugins(sorted({spec for t in tasks for spec in t.imports}))
     if batched:
-        return run_batch(tasks, on_result=on_result, stopping=stopping)
+        return run_batch(tasks, on_result=on_result, stopping=stopping,
+                         on_progress=on_progress)
     out: list[EpisodeResult | None] = []
     for k, task in enumerate(tasks):
         if stopping is not None and stopping():
             break
         out.append(run_task(task))
+        if on_progress is not None:
+            on_progress(task.scenario.duration)
         if on_result is not None:
             on_result(k, out[-1])
     return out

@@ -111,7 +111,8 @@ class _Controller:
 
 def run_batch(tasks: Sequence[EpisodeTask], *,
               on_result: Callable[[int, EpisodeResult], None] | None = None,
-              stopping: Callable[[], bool] | None = None) -> list[EpisodeResult]:
+              stopping: Callable[[], bool] | None = None,
+              on_progress: Callable[[float], None] | None = None) -> list[EpisodeResult]:
     """Run the episodes of ``tasks`` in lockstep, one arm each; results in task order.
 
     Parameters
@@ -124,6 +125,10 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     stopping : callable, optional
         Checked every 100 steps; when it returns True the batch stops, and the episodes not
         finished have no result (None).
+    on_progress : callable, optional
+        Called with the simulated seconds done since its last call, summed over the arms,
+        every 100 steps; an episode that ends early adds the time it will not run, so the
+        calls add up to the tasks' total duration.
 
     Returns
     -------
@@ -142,9 +147,19 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     divergence_time: list[float | None] = [None] * n
     owner: list[_Controller | None] = [None] * n
 
+    credited = np.zeros(n)  # simulated seconds reported to on_progress, per arm
+
+    def report(done: Any) -> None:
+        if on_progress is not None:
+            on_progress(float(np.sum(done - credited)))
+            credited[:] = done
+
     def finish(i: int, result: EpisodeResult) -> None:
         running[i] = False
         results[i] = result
+        if on_progress is not None:  # what it will not run counts as done
+            on_progress(tasks[i].scenario.duration - float(credited[i]))
+            credited[i] = tasks[i].scenario.duration
         if on_result is not None:
             on_result(i, result)
 
@@ -189,8 +204,10 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     steps = 0
     while running.any():
         steps += 1
-        if stopping is not None and steps % 100 == 0 and stopping():
-            break
+        if steps % 100 == 0:
+            report(np.where(running, info["time"], credited))
+            if stopping is not None and stopping():
+                break
         torque = np.zeros((n, 3))
         for controller in controllers:
             controller.act(obs, running, torque, errors)
