@@ -117,12 +117,12 @@ def test_sigint_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
 def test_the_seeds_run_as_tasks_on_a_dask_local_cluster(tmp_path, capsys):
     pytest.importorskip("distributed")
     status = puma_train.main(["--algo", "ppo", "--base", "pid", "--base-gains", "default",
-                              "--seeds", "0-1", "--timesteps", "512", "--n-envs", "4",
+                              "--seeds", "0-1", "--timesteps", "1024", "--n-envs", "4",
                               "--validation-every", "256", "--out", str(tmp_path),
                               "--executor", "dask-local", "--workers", "2", "--quiet"])
     assert status == 0
     table = capsys.readouterr().out
     for seed in (0, 1):
         result = json.loads((tmp_path / "ppo-pid" / f"seed-{seed}" / "result.json").read_text())
-        assert result["config"]["seed"] == seed and result["decisions"] == 512
+        assert result["config"]["seed"] == seed and result["decisions"] == 1024  # a rollout
         assert f"| ppo-pid | {seed} |" in table

@@ -36,7 +36,8 @@ from puma_env.faults import BiasFault
 optuna = pytest.importorskip("optuna")
 
 ROOT = Path(__file__).resolve().parent.parent
-TUNABLE = [name for name in agents.registry.available() if name != "sac"]
+TUNABLE = [name for name in agents.registry.available()
+           if agents.registry.presentation(name).group != "learned"]
 DURATION = 0.3  # s, every episode of the small studies
 
 

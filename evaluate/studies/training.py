@@ -265,6 +265,13 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
         if files["buffer"].is_file():
             model.load_replay_buffer(files["buffer"])
         state = json.loads(files["state"].read_text())
+        # Validations after the checkpoint are done again (an on-policy checkpoint stands at
+        # its last full rollout): the log keeps what the resumed model has behind it.
+        kept = [line for line in files["log"].read_text().splitlines()
+                if json.loads(line)["decisions"] <= model.num_timesteps]
+        files["log"].write_text("".join(line + "\n" for line in kept))
+        scores = [json.loads(line)["score"] for line in kept]
+        state["best"] = min(scores) if scores else None
     else:
         model = _new_model(algorithm, config, env, DEFAULT_HYPERPARAMS[config.algo])
         files["log"].write_text("")
@@ -273,8 +280,14 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     started = time.perf_counter() - state["elapsed"]
 
     def checkpoint() -> None:
-        """The model, its replay buffer and the state, each written whole, then renamed."""
+        """The model, its replay buffer and the state, each written whole, then renamed. An
+        on-policy model is saved at its last full rollout: the decisions of a rollout cut
+        short trained nothing, so a resumed run collects them again."""
+        decisions = model.num_timesteps
+        if hasattr(model, "rollout_buffer"):
+            model.num_timesteps -= decisions % (model.n_steps * model.n_envs)
         model.save(out / "checkpoint.partial.zip")
+        model.num_timesteps = decisions
         os.replace(out / "checkpoint.partial.zip", files["checkpoint"])
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(out / "checkpoint.partial.pkl")
