@@ -36,8 +36,12 @@ def run_study(arguments: list[str], destination: Path) -> str:
     """Run puma-eval into a temporary folder, keep its light outputs, return its table.md."""
     with tempfile.TemporaryDirectory() as tmp:
         puma_eval.main(["--out", tmp, "--quiet", *arguments])
-        if destination.exists():
-            shutil.rmtree(destination)
+        # Only what this study writes is replaced: docs/results also holds other studies'
+        # folders (montecarlo, leaderboard, rl), which a wholesale removal would delete.
+        for name in KEPT:
+            (destination / name).unlink(missing_ok=True)
+        if (destination / "figures").exists():
+            shutil.rmtree(destination / "figures")
         (destination / "figures").mkdir(parents=True)
         for name in KEPT:
             if (Path(tmp) / name).is_file():
