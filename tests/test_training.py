@@ -126,3 +126,19 @@ def test_the_seeds_run_as_tasks_on_a_dask_local_cluster(tmp_path, capsys):
         result = json.loads((tmp_path / "ppo-pid" / f"seed-{seed}" / "result.json").read_text())
         assert result["config"]["seed"] == seed and result["decisions"] == 1024  # a rollout
         assert f"| ppo-pid | {seed} |" in table
+
+
+def test_an_interrupt_during_a_validation_checkpoints_too(tmp_path, monkeypatch):
+    """SIGINT while the judge scores a candidate reaches the run as the judge's
+    StudyInterrupted: the run still writes its checkpoint and says how to go on."""
+    from evaluate.running.dispatch import StudyInterrupted
+    from evaluate.studies import training
+
+    def interrupted(*args, **kwargs):
+        raise StudyInterrupted(signal.SIGINT, [None])
+
+    monkeypatch.setattr(training, "validation_score", interrupted)
+    with pytest.raises(training.TrainingInterrupted) as stop:
+        train_run(tiny(), tmp_path)
+    assert stop.value.signal_number == signal.SIGINT
+    assert (tmp_path / "checkpoint.zip").is_file() and not (tmp_path / "result.json").exists()

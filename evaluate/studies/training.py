@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from evaluate.running.dispatch import run_tasks
+from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeTask
 from evaluate.scoring.cost import episode_cost, geometric_mean
 from evaluate.studies import montecarlo
@@ -319,9 +319,12 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
             if remaining > 0:
                 model.learn(total_timesteps=remaining, callback=callback,
                             reset_num_timesteps=not files["checkpoint"].is_file())
-    except KeyboardInterrupt as stop:
+    except (KeyboardInterrupt, StudyInterrupted) as stop:  # the latter: during a validation
         checkpoint()
-        number = stop.args[0] if stop.args and isinstance(stop.args[0], int) else signal.SIGINT
+        if isinstance(stop, StudyInterrupted):
+            number = stop.signal_number
+        else:
+            number = stop.args[0] if stop.args and isinstance(stop.args[0], int) else signal.SIGINT
         raise TrainingInterrupted(out, int(model.num_timesteps), int(number)) from None
     finally:
         env.close()
