@@ -142,3 +142,27 @@ def test_an_interrupt_during_a_validation_checkpoints_too(tmp_path, monkeypatch)
         train_run(tiny(), tmp_path)
     assert stop.value.signal_number == signal.SIGINT
     assert (tmp_path / "checkpoint.zip").is_file() and not (tmp_path / "result.json").exists()
+
+
+def test_a_validation_interrupted_is_done_on_resume(tmp_path, monkeypatch):
+    """Interrupted while scoring its second candidate (at 512 decisions), the run resumes from
+    the checkpoint there and does that validation before anything else: none is missing."""
+    from evaluate.running.dispatch import StudyInterrupted
+    from evaluate.studies import training
+
+    calls = []
+    real = training.validation_score
+
+    def second_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise StudyInterrupted(signal.SIGINT, [None])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(training, "validation_score", second_interrupted)
+    config = tiny(timesteps=1024)
+    with pytest.raises(training.TrainingInterrupted):
+        train_run(config, tmp_path)
+    monkeypatch.setattr(training, "validation_score", real)
+    result = train_run(config, tmp_path, resume=True)
+    assert [e["decisions"] for e in result["validation"]] == [256, 512, 768, 1024]

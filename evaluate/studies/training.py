@@ -312,13 +312,15 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
                                 files["selected"].with_name("selected" + suffix))
         checkpoint()
 
-    callback = _callback(config, validate, progress)
+    callback = _callback(config, validate, progress, _last_validated(files["log"]))
     remaining = config.timesteps - int(model.num_timesteps)
     try:
         with _sigterm_as_interrupt():
             if remaining > 0:
                 model.learn(total_timesteps=remaining, callback=callback,
                             reset_num_timesteps=not files["checkpoint"].is_file())
+            if _last_validated(files["log"]) < model.num_timesteps:  # the end's, or a missed one
+                validate()
     except (KeyboardInterrupt, StudyInterrupted) as stop:  # the latter: during a validation
         checkpoint()
         if isinstance(stop, StudyInterrupted):
@@ -368,15 +370,25 @@ def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
     return algorithm(policy, env, seed=config.seed, device="cpu", verbose=0, **kwargs)
 
 
-def _callback(config: TrainingConfig, validate: Any, progress: bool) -> Any:
-    """SB3 callback: ``validate()`` every ``validation_every`` decisions and at the end, and
-    a tqdm bar of the decisions when ``progress``."""
+def _last_validated(log: Path) -> int:
+    """The decisions of the last validation in the log (0 if none)."""
+    lines = log.read_text().splitlines()
+    return json.loads(lines[-1])["decisions"] if lines else 0
+
+
+def _callback(config: TrainingConfig, validate: Any, progress: bool, validated: int) -> Any:
+    """SB3 callback: ``validate()`` every ``validation_every`` decisions, and
+    a tqdm bar of the decisions when ``progress``. ``validated`` is the last validation in
+    the log: a resumed run whose checkpoint stands past a validation it missed (interrupted
+    during it) does that one first."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Validation(BaseCallback):
         def _on_training_start(self) -> None:
-            self.next = (self.num_timesteps // config.validation_every + 1) \
-                * config.validation_every
+            every = config.validation_every
+            if (validated // every + 1) * every <= self.num_timesteps:
+                validate()
+            self.next = (self.num_timesteps // every + 1) * every
             self.bar = None
             if progress:
                 from tqdm import tqdm
@@ -393,8 +405,6 @@ def _callback(config: TrainingConfig, validate: Any, progress: bool) -> Any:
             return True
 
         def _on_training_end(self) -> None:
-            if self.num_timesteps % config.validation_every:
-                validate()
             if self.bar is not None:
                 self.bar.close()
 
