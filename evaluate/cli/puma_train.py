@@ -83,6 +83,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def _configs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[TrainingConfig]:
+    """One configuration per seed; a usage error (exit 2) names what is wrong."""
     import agents.registry
 
     base = None if args.base == "none" else args.base
@@ -91,13 +92,13 @@ def _configs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[
                      f"{agents.registry.available()} or 'none'")
     gains = None if base is None or args.base_gains == "default" else args.base_gains
     try:
-        return [TrainingConfig(algo=args.algo, base=base, base_gains=gains, seed=seed,
-                               timesteps=args.timesteps, n_envs=args.n_envs,
-                               validation_every=args.validation_every)
-                for seed in args.seeds]
+        configs = [TrainingConfig(algo=args.algo, base=base, base_gains=gains, seed=seed,
+                                  timesteps=args.timesteps, n_envs=args.n_envs,
+                                  validation_every=args.validation_every)
+                   for seed in args.seeds]
     except ValueError as exc:
-        parser.error(str(exc))
-        raise  # parser.error exits
+        parser.error(str(exc))  # exits
+    return configs
 
 
 def _require_rl_extra(parser: argparse.ArgumentParser) -> None:

@@ -126,6 +126,7 @@ def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> 
     by_name: dict[str, list[Mapping[str, Any]]] = {}
     for result in results:
         by_name.setdefault(result["name"], []).append(result)
+    reference_validation: dict[str, float] = {}  # several configurations share a reference
     out = {}
     for name, runs in by_name.items():
         config = TrainingConfig.from_dict(runs[0]["config"])
@@ -134,6 +135,10 @@ def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> 
         seeds = [rows[k] for k in keys]
         base = reference_of(config)
         reference = rows[_reference_key(base)]
+        if _reference_key(base) not in reference_validation:
+            reference_validation[_reference_key(base)] = validation_score(
+                base.controller, base.policy_kwargs,
+                validation_episodes(config.validation_count))["score"]
         families = list(reference["families"])
         x = np.log([[s["families"][f] for f in families] for s in seeds])
         y = np.log([[reference["families"][f] for f in families]])
@@ -149,9 +154,7 @@ def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> 
                        None if interval.high is None else float(np.exp(interval.high))],
             "reference": {"controller": base.controller, "gains": base.gains,
                           "score": reference["score"]},
-            "reference_validation_score": validation_score(
-                base.controller, base.policy_kwargs,
-                validation_episodes(config.validation_count))["score"],
+            "reference_validation_score": reference_validation[_reference_key(base)],
             "improvement_probability": p,
             "improvement_ci": [p_interval.low, p_interval.high],
             "decisions": runs[0]["decisions"],
