@@ -200,7 +200,7 @@ def test_wilcoxon_holm_is_scipys_signed_rank_test_holm_corrected():
     x = rng.lognormal(size=(30, 4)) + np.array([0.0, 0.1, 0.5, 1.0])
     comparisons = significance.wilcoxon_holm(x, best=0)
     raw = [sps.wilcoxon(x[:, c], x[:, 0]).pvalue for c in (1, 2, 3)]
-    assert comparisons[0] == (None, None, False, "the best")
+    assert comparisons[0] == (None, None, False, "the best", "")
     assert [c.p_value for c in comparisons[1:]] == pytest.approx(raw, rel=1e-12)
     assert [c.p_value_holm for c in comparisons[1:]] == pytest.approx(significance.holm(raw).tolist())
     assert [c.significant for c in comparisons[1:]] == [a < 0.05 for a in significance.holm(raw)]
@@ -210,7 +210,25 @@ def test_two_identical_controllers_are_never_significantly_different():
     x = np.random.default_rng(9).lognormal(size=(40, 1))
     x[[4, 9], 0] = np.inf
     comparisons = significance.wilcoxon_holm(np.hstack([x, x]), best=0)
-    assert comparisons[1] == (None, None, False, "equal to the best in every episode")
+    assert comparisons[1] == (None, None, False, "equal to the best in every episode", "")
+
+
+def test_a_row_that_beats_the_best_ranked_one_in_most_episodes_is_marked_better():
+    """The best is the best mean rank; the signed-rank test weighs the sizes of the
+    differences, so a row can be significantly *better* than it: it must say so."""
+    rng = np.random.default_rng(3)
+    best = rng.lognormal(size=64)
+    # 30 % lower cost in 48 of 64 episodes, 5 % higher in the other 16
+    challenger = best * np.where(np.arange(64) < 48, 0.7, 1.05)
+    comparisons = significance.wilcoxon_holm(np.column_stack([best, challenger]), best=0)
+    assert comparisons[1].significant and comparisons[1].direction == "better"
+    assert comparisons[1].mark() == "better*"
+    worse = significance.wilcoxon_holm(np.column_stack([challenger, best]), best=0)[1]
+    assert worse.direction == "worse" and worse.mark() == "worse*"
+    # the direction is the sign of R+ - R- of (row - best)
+    d = challenger - best
+    ranks = sps.rankdata(np.abs(d))
+    assert ranks[d > 0].sum() < ranks[d < 0].sum()
 
 
 @settings(max_examples=60, deadline=None)
@@ -256,7 +274,7 @@ def test_divergence_is_the_largest_difference_and_a_double_divergence_no_differe
 def test_wilcoxon_holm_edge_cases_do_not_fail():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert significance.wilcoxon_holm([[1.0]], best=0) == [(None, None, False, "the best")]
+        assert significance.wilcoxon_holm([[1.0]], best=0) == [(None, None, False, "the best", "")]
         one_episode = significance.wilcoxon_holm([[1.0, 2.0, 3.0]], best=0)
         assert [c.note for c in one_episode[1:]] == ["needs at least 2 episodes"] * 2
         same = significance.wilcoxon_holm(np.ones((8, 3)), best=1)
@@ -360,7 +378,7 @@ def test_markdown_monte_carlo_table_has_intervals_marks_legend_and_friedman_row(
     text = tables.to_markdown(summarize(study(), NAMES),
                               context={"scenario": "test", "episodes": 12})
     assert "mean [95 % CI] over episodes" in text
-    assert "* differs from the best of its column at 5 % (Wilcoxon signed-rank" in text
+    assert "* is significantly worse than the best of its column at 5 % (Wilcoxon signed-rank" in text
     rows: dict[str, str] = {}
     for line in text.splitlines():  # the first block: its rows are the first ones so named
         if line.startswith("| "):

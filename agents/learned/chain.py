@@ -6,6 +6,9 @@ by construction.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -37,6 +40,8 @@ class AgentChain:
         Nominal model of the base controller.
     num_arms : int
         Arms served.
+    base_gains : mapping, optional
+        The base's gains as values (a trained model's record), instead of ``spec.base_gains``.
 
     Attributes
     ----------
@@ -48,11 +53,11 @@ class AgentChain:
     """
 
     def __init__(self, spec: AgentSpec, limits: PlantLimits, model: ArmModel | None = None,
-                 num_arms: int = 1) -> None:
+                 num_arms: int = 1, base_gains: Mapping[str, Any] | None = None) -> None:
         self.spec, self.limits = spec, limits
         self.k = spec.steps_per_decision(limits.dt)
         self.features = Features(spec, num_arms)
-        self.base = spec.make_base(limits, model, num_arms)
+        self.base = spec.make_base(limits, model, num_arms, base_gains)
         self._unscale = spec.unscale_action(limits)
         self.reset(num_arms)
 

@@ -94,7 +94,9 @@ class LearnedPolicy(BatchedPolicy):
         # SB3's model or a NumpyActor: either way predict(features, deterministic=True)
         self.backend, self.agent = load_actor(self.model_path, backend, device,
                                               algo=self.spec.algo)
-        self.chain = AgentChain(self.spec, self.limits, model)
+        # the base's gains as trained (a shipped set such as "tuned" may be retuned since)
+        self.chain = AgentChain(self.spec, self.limits, model,
+                                self.metadata.get("base_gains_values"))
         self.k = self.chain.k
         inputs = (self.agent.input_size if self.backend == "numpy"
                   else self.agent.observation_space.shape[0])

@@ -222,10 +222,18 @@ class AgentSpec:
         return k
 
     def make_base(self, limits: PlantLimits, model: ArmModel | None = None,
-                  num_arms: int = 1) -> Any:
-        """A fresh base controller serving ``num_arms`` arms (nominal ``model``), or None."""
+                  num_arms: int = 1, gains_values: Mapping[str, Any] | None = None) -> Any:
+        """A fresh base controller serving ``num_arms`` arms (nominal ``model``), or None.
+
+        ``gains_values`` (a trained model's recorded base gains) replace the gain set named by
+        ``base_gains``, so that a model keeps the base it was trained with when that set is
+        retuned later.
+        """
         if self.base is None:
             return None
+        if gains_values is not None:
+            return registry.make(self.base, limits=limits, model=model, num_arms=num_arms,
+                                 **gains_values)
         return registry.make(self.base, gains=self.base_gains, limits=limits, model=model,
                              num_arms=num_arms)
 

@@ -49,18 +49,21 @@ def number(x: float, digits: int = 4) -> str:
 
 
 class Style(NamedTuple):
-    """How a format writes a best value, a partial mark, a significance mark and no value."""
+    """How a format writes a best value, a partial mark, the marks of a significant difference
+    (worse, better than the best) and no value."""
 
     best: str
     partial: str
-    significant: str
+    worse: str
+    better: str
     missing: str
 
 
 def cell_text(cell: Cell, spread: bool, style: Style) -> str:
     """``0.5323``, or with a spread ``0.5323 [0.412, 0.677]*``: the mean styled as best if it
-    is, the confidence interval (``[n/a]`` if there is none), ``*`` if significantly different
-    from the best; partial values marked, and shown without an interval."""
+    is, the confidence interval (``[n/a]`` if there is none), ``*`` if significantly worse
+    than the best, ``+`` if significantly better (the best is the best mean rank; a row can
+    beat it in the signed-rank test); partial values marked, and shown without an interval."""
     if cell.mean is None:
         return style.missing
     text = style.best.format(number(cell.mean)) if cell.best else number(cell.mean)
@@ -69,7 +72,8 @@ def cell_text(cell: Cell, spread: bool, style: Style) -> str:
     if spread:
         text += (" [n/a]" if cell.ci_low is None or cell.ci_high is None else
                  f" [{number(cell.ci_low, CI_DIGITS)}, {number(cell.ci_high, CI_DIGITS)}]")
-        text += style.significant if cell.significant_vs_best else ""
+        if cell.significant_vs_best:
+            text += style.better if cell.direction_vs_best == "better" else style.worse
     return text
 
 
@@ -109,10 +113,11 @@ def legend(summaries: Sequence[ControllerSummary]) -> str:
                  if len(summaries) >= 3 else "")
     return (f"[low, high]: {_percent(first.confidence)} bootstrap confidence interval of the "
             "mean over the completed episodes (BCa; the episodes resampled jointly for every "
-            f"controller). * differs from the best of its column at {_percent(first.alpha)} "
+            f"controller). * is significantly worse than the best of its column at {_percent(first.alpha)} "
             "(Wilcoxon signed-rank test against the best, Holm-corrected over the "
             f"controllers{protected}; a run that did not complete counts as worse than any "
-            "that did). Details: docs/evaluation.md.")
+            "that did); + is significantly better than the best, by the sign of the "
+            "signed-rank sum. Details: docs/evaluation.md.")
 
 
 def _column_labels(metrics: Sequence[str], joints: int) -> list[str]:

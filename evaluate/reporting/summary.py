@@ -82,6 +82,10 @@ class Cell:
         to the best in every episode).
     significant_vs_best : bool
         The difference from the best is significant (module docstring, "Statistics").
+    direction_vs_best : str
+        ``"better"`` or ``"worse"`` than the best, by the sign of the signed-rank sum of the
+        paired differences (:attr:`evaluate.scoring.significance.Comparison.direction`); ``""``
+        without a test.
     friedman_p : float or None
         The Friedman test's p-value of the column (the same in every row); None, with the
         reason in ``friedman_note``, if there is none (fewer than 3 controllers, ...).
@@ -102,6 +106,7 @@ class Cell:
     p_value: float | None = None
     p_value_holm: float | None = None
     significant_vs_best: bool = False
+    direction_vs_best: str = ""
     friedman_p: float | None = None
     ci_note: str = ""
     test_note: str = ""
@@ -228,7 +233,8 @@ def summarize(results: Sequence[EpisodeResult], controllers: Sequence[str],
                 iqm=interquartile_mean(col) if col.size else None,
                 ci_low=interval.low, ci_high=interval.high,
                 p_value=versus_best.p_value, p_value_holm=versus_best.p_value_holm,
-                significant_vs_best=versus_best.significant, friedman_p=friedman.p_value,
+                significant_vs_best=versus_best.significant,
+                direction_vs_best=versus_best.direction, friedman_p=friedman.p_value,
                 ci_note=interval.note, test_note=versus_best.note,
                 friedman_note=friedman.note))
     return [

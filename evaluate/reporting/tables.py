@@ -48,9 +48,9 @@ PAPER_METRICS = ("iae", "ise", "iate", "isv")
 
 FORMATS = ("markdown", "csv", "json", "latex")
 
-_MARKDOWN = Style("**{}**", "†", "*", "–")
-_PLAIN = Style("{}", "†", "*", "–")
-_LATEX = Style(r"\textbf{{{}}}", r"$^\dagger$", r"$^{*}$", "--")
+_MARKDOWN = Style("**{}**", "†", "*", "+", "–")
+_PLAIN = Style("{}", "†", "*", "+", "–")
+_LATEX = Style(r"\textbf{{{}}}", r"$^\dagger$", r"$^{*}$", r"$^{+}$", "--")
 
 
 # --- markdown ---------------------------------------------------------------------------------
@@ -149,7 +149,7 @@ def rank_statement(summaries: Sequence[ControllerSummary], controller: str,
 
 #: The statistics of a cell, in CSV columns and JSON keys (:class:`evaluate.reporting.summary.Cell`).
 STATISTICS = ("iqm", "ci_low", "ci_high", "p_value", "p_value_holm", "significant_vs_best",
-              "friedman_p", "ci_note", "test_note", "friedman_note")
+              "direction_vs_best", "friedman_p", "ci_note", "test_note", "friedman_note")
 
 CSV_COLUMNS = ("controller", "label", "status", "metric", "unit", "joint", "mean", "std", "rank",
                "episode_rank", "best", "partial", "n_episodes", "n_ok", "n_diverged",

@@ -41,12 +41,21 @@ class Comparison(NamedTuple):
         The difference is significant at the level asked for.
     note : str
         Empty, or why there is no test or no significance mark.
+    direction : str
+        ``"better"`` or ``"worse"`` than the best row by the sign of the signed-rank sum
+        (R+ - R-, the ranks of the paired differences ``row - best``: negative when the row's
+        lower costs weigh more), ``""`` without a test.
     """
 
     p_value: float | None
     p_value_holm: float | None
     significant: bool
     note: str = ""
+    direction: str = ""
+
+    def mark(self) -> str:
+        """``better*`` or ``worse*`` (significant, by :attr:`direction`), else ``n.s.``."""
+        return f"{self.direction}*" if self.significant else "n.s."
 
 
 def _paired_matrix(values: ArrayLike) -> FloatArray:
@@ -138,6 +147,15 @@ def _signed_rank_p(difference: FloatArray) -> TestResult:
     return TestResult(float(result.statistic), float(result.pvalue))
 
 
+def _direction(difference: FloatArray) -> str:
+    """``"worse"`` when the signed-rank sum R+ - R- of ``difference`` (row - best) is
+    positive, ``"better"`` when negative, ``""`` when zero."""
+    nonzero = difference[difference != 0.0]
+    ranks = stats.rankdata(np.abs(nonzero))  # +-inf rank last, as the test ranks them
+    balance = ranks[nonzero > 0.0].sum() - ranks[nonzero < 0.0].sum()
+    return "worse" if balance > 0.0 else "better" if balance < 0.0 else ""
+
+
 def wilcoxon_holm(values: ArrayLike, best: int, alpha: float = 0.05) -> list[Comparison]:
     """Each controller against ``best``: Wilcoxon signed-rank tests, Holm-corrected.
 
@@ -166,7 +184,9 @@ def wilcoxon_holm(values: ArrayLike, best: int, alpha: float = 0.05) -> list[Com
     if not 0 <= best < x.shape[1]:
         raise ValueError(f"best must be a column of values, got {best}")
     tests: list[TestResult] = []
+    directions: list[str] = []
     for c in range(x.shape[1]):
+        directions.append("")
         if c == best:
             tests.append(TestResult(None, None, "the best"))
             continue
@@ -174,12 +194,14 @@ def wilcoxon_holm(values: ArrayLike, best: int, alpha: float = 0.05) -> list[Com
             tests.append(TestResult(None, None, "needs at least 2 episodes"))
             continue
         both_out = np.isinf(x[:, c]) & np.isinf(x[:, best])
-        difference = x[:, c] - np.where(both_out, 0.0, x[:, best])  # inf - inf: no NaN
-        tests.append(_signed_rank_p(np.where(both_out, 0.0, difference)))
+        difference = np.where(both_out, 0.0, x[:, c] - np.where(both_out, 0.0, x[:, best]))
+        tests.append(_signed_rank_p(difference))  # (inf - inf would be NaN: both_out is 0)
+        directions[c] = _direction(difference) if tests[-1].p_value is not None else ""
     tested = [c for c, t in enumerate(tests) if t.p_value is not None]
     adjusted = dict(zip(tested, holm([tests[c].p_value for c in tested])))
     return [Comparison(t.p_value, None, False, t.note) if c not in adjusted else
-            Comparison(t.p_value, float(adjusted[c]), bool(adjusted[c] < alpha))
+            Comparison(t.p_value, float(adjusted[c]), bool(adjusted[c] < alpha),
+                       direction=directions[c])
             for c, t in enumerate(tests)]
 
 

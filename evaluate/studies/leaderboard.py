@@ -63,8 +63,9 @@ SCORE_DEFINITION = (
 STATISTICS_DEFINITION = (
     "[low, high]: 95 % BCa bootstrap interval of the score, episodes resampled within their "
     "family, jointly for every row. vs best: Wilcoxon signed-rank test of the per-episode log "
-    "costs against the best row, Holm-corrected over the rows; * = significant at 5 % (and the "
-    "Friedman test across the rows rejects).")
+    "costs against the best row, Holm-corrected over the rows; worse* / better* = significantly "
+    "worse / better than the best row at 5 % (and the Friedman test across the rows rejects), "
+    "by the sign of the signed-rank sum of the paired differences; n.s. = not significant.")
 
 
 @dataclass(frozen=True)
@@ -229,7 +230,8 @@ def document(suite: Mapping[str, Any], rows: Sequence[Row], configs: Sequence[di
                          for f, name in enumerate(scores.families)},
             "vs_best": {"best": r == scores.best, "p_value": comparison.p_value,
                         "p_value_holm": comparison.p_value_holm,
-                        "significant": comparison.significant, "note": comparison.note},
+                        "significant": comparison.significant, "note": comparison.note,
+                        "direction": comparison.direction},
             "episodes": [{"index": i, "family": families[i], "scenario": episodes[i][1].name,
                           "seed": episodes[i][2], "status": res.status,
                           "cost": float(costs[i, r]), "end_time": res.end_time,
@@ -288,8 +290,8 @@ def markdown(board: Mapping[str, Any]) -> str:
         elif versus["p_value_holm"] is None:
             text = versus["note"] or "-"
         else:
-            text = (f"{'worse*' if versus['significant'] else 'n.s.'} "
-                    f"(p_Holm = {versus['p_value_holm']:.2g})")
+            mark = f"{versus['direction']}*" if versus["significant"] else "n.s."
+            text = f"{mark} (p_Holm = {versus['p_value_holm']:.2g})"
         lines.append(f"| {entry['rank']} | {entry['label']} | {entry['gains']} | "
                      f"{_fmt(entry['score'])} {ci} | {entry['lost']} | "
                      + " | ".join(cells) + f" | {text} |")

@@ -67,8 +67,7 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
         elif comparison.p_value_holm is None:
             versus = comparison.note or "-"
         else:
-            versus = (f"{'worse*' if comparison.significant else 'n.s.'} "
-                      f"(p_Holm = {comparison.p_value_holm:.2g})")
+            versus = f"{comparison.mark()} (p_Holm = {comparison.p_value_holm:.2g})"
         lost = int(episodes - table.completed[:, k].sum())
         lines.append(f"| {_row_cells(row)} | {_fmt(geometric_mean(table.costs[:, k]))} {ci} | "
                      f"{_fmt(bootstrap.interquartile_mean(table.costs[:, k]))} | {lost} | "
@@ -77,8 +76,10 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
                      else friedman.note)
     lines += ["", f"All {episodes} episodes of every row; the interval is a paired BCa bootstrap "
                   "of the mean log cost. Friedman test across the "
-                  f"{n_rows} rows: {friedman_text}; * = significantly worse than the best at "
-                  f"{alpha:g} (Wilcoxon signed-rank, Holm-corrected)."]
+                  f"{n_rows} rows: {friedman_text}; worse* / better* = significantly worse / better than "
+                  f"the best-ranked row at {alpha:g} (Wilcoxon signed-rank, Holm-corrected; "
+                  "the direction is the sign of the signed-rank sum of the paired "
+                  "differences)."]
     return "\n".join(lines) + "\n"
 
 
