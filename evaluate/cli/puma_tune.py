@@ -13,7 +13,7 @@ import json
 import shlex
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -21,19 +21,35 @@ from typing import Any
 from agents.gain_sets import GainSet
 from agents.registry import available, import_plugins
 from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
-from evaluate.studies.tuning.objective import (EFFORT_DESCRIPTION, ENCODER_NOISE, NOMINAL_BOUND,
-                                               NOMINAL_SETTLE_TIME, OBJECTIVE_DESCRIPTION,
-                                               ScenarioSets, scenario_sets)
+from evaluate.studies.tuning.objective import (CONDITIONS, EFFORT_DESCRIPTION, ENCODER_NOISE,
+                                               NOMINAL_BOUND, NOMINAL_SETTLE_TIME,
+                                               OBJECTIVE_DESCRIPTION, REAL_JOINTS, ScenarioSets,
+                                               scenario_sets)
 from evaluate.studies.tuning.report import pareto_figure, report_markdown
 from evaluate.studies.tuning.selection import VALIDATION_CANDIDATES, publication_tables, select
 from evaluate.studies.tuning.space import search_space
-from evaluate.studies.tuning.study import (DEFAULT_BATCH_TRIALS, OptimizationLog, open_storage,
+from evaluate.studies.tuning.study import (DEFAULT_BATCH_TRIALS, TRIALS_PER_DIMENSION,
+                                           OptimizationLog, budget, budget_rule, open_storage,
                                            open_study, optimize)
 
-__all__ = ["DEFAULT_CONTROLLERS", "build_parser", "main"]
+__all__ = ["DEFAULT_CONTROLLERS", "DEFAULT_SEEDS", "build_parser", "main"]
 
 #: Controllers tuned by default: the classical ones of the benchmark's table.
 DEFAULT_CONTROLLERS = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+#: Study seeds by default: the first one's gains are the gain file, the others the spread.
+DEFAULT_SEEDS = (0, 1, 2)
+#: The gain file's suffix of each condition.
+_SUFFIX = {"ideal": "", "encoder-noise": "-noisy", "real-joints": "-robust"}
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds takes integers, got {text!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"--seeds takes distinct integers >= 0, got {text!r}")
+    return seeds
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,23 +66,31 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="MODULE|FILE.py",
                         help="import a module or Python file first (your own registered "
                              "controller with a search space); repeatable")
-    parser.add_argument("--trials", type=int, default=100, metavar="N",
-                        help="trials per controller, trial 0 being the defaults (default 100)")
+    parser.add_argument("--trials-per-dimension", type=int, default=TRIALS_PER_DIMENSION,
+                        metavar="K",
+                        help="trials per dimension of each controller's search space, trial 0 "
+                             f"being the defaults, plus the widenings (default "
+                             f"{TRIALS_PER_DIMENSION}; docs/tuning.md, 'Budget')")
     parser.add_argument("--train-episodes", type=int, default=16, metavar="K",
                         help="randomized training episodes per trial (default 16)")
     parser.add_argument("--validation-episodes", type=int, default=32, metavar="N",
                         help="validation episodes (default 32)")
     parser.add_argument("--test-episodes", type=int, default=64, metavar="N",
-                        help="test episodes, each run noise-free and noisy (default 64)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the samplers and of the scenario sets (default 0)")
+                        help="episodes of each of the two test sets, each run noise-free and "
+                             "noisy (default 64)")
+    parser.add_argument("--seeds", type=_seeds, default=DEFAULT_SEEDS, metavar="LIST",
+                        help="study seeds (samplers, training and validation sets); the first "
+                             "one's gains are the gain file, the others give the spread "
+                             f"(default {','.join(map(str, DEFAULT_SEEDS))})")
     parser.add_argument("--batch-trials", type=int, default=DEFAULT_BATCH_TRIALS, metavar="B",
                         help="trials asked per controller per batched round (default "
                              f"{DEFAULT_BATCH_TRIALS})")
-    parser.add_argument("--noise", action="store_true",
-                        help="tune on measurements with encoder noise (q_std = "
-                             f"{ENCODER_NOISE.q_std:g} rad, qd_std = {ENCODER_NOISE.qd_std:g} "
-                             "rad/s)")
+    parser.add_argument("--conditions", choices=CONDITIONS, default="ideal",
+                        help="what the training and validation episodes are: ideal joints, "
+                             f"encoder noise (q_std = {ENCODER_NOISE.q_std:g} rad, qd_std = "
+                             f"{ENCODER_NOISE.qd_std:g} rad/s), or real joints (drive lag and "
+                             "rate limit, encoder resolution, filtered rate, delay, a sensor "
+                             "fault, encoder noise) (default ideal)")
     parser.add_argument("--multi-objective", action="store_true",
                         help="minimise tracking and control effort (torque variation) "
                              "together; draws the Pareto fronts")
@@ -79,9 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="Optuna storage: a journal file (default DIR/studies.journal) or "
                              "an RDB URL such as sqlite:///studies.db")
     parser.add_argument("--study-name", metavar="NAME",
-                        help="studies are named NAME-<controller> and the gain file NAME.json "
-                             "(default: tuned, with -noisy and -pareto suffixes for those "
-                             "modes)")
+                        help="studies are named NAME-s<seed>-<controller> and the gain file "
+                             "NAME.json (default: tuned, with -noisy, -robust and -pareto "
+                             "suffixes for those modes)")
     parser.add_argument("--worker", type=int, default=0, metavar="K",
                         help="give each process working on the same studies its own K, so "
                              "their samplers differ (default 0)")
@@ -93,8 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _record(argv: Sequence[str], args: argparse.Namespace, study_name: str,
-            controllers: Sequence[str], sets: ScenarioSets, log: OptimizationLog,
-            wall: dict[str, float]) -> dict[str, Any]:
+            controllers: Sequence[str], sets: Mapping[int, ScenarioSets],
+            logs: Mapping[int, OptimizationLog], wall: dict[str, float]) -> dict[str, Any]:
     """The study record (``record.json``): command, versions, objective, penalty, constraint,
     budget, search spaces, scenario sets, what the optimization did and the wall times."""
     try:
@@ -104,19 +128,23 @@ def _record(argv: Sequence[str], args: argparse.Namespace, study_name: str,
     import optuna
 
     return {"command": shlex.join(["puma-tune", *argv]), "study_name": study_name,
-            "seed": args.seed,
+            "seeds": list(args.seeds), "conditions": args.conditions,
+            "real_joints": REAL_JOINTS if args.conditions == "real-joints" else None,
             "package_version": version, "optuna_version": optuna.__version__,
             "objective": OBJECTIVE_DESCRIPTION,
             "effort": EFFORT_DESCRIPTION if args.multi_objective else None,
             "penalty": {"lost_error_rad": LOST_ERROR, "lost_margin_s": LOST_MARGIN},
             "constraint": {"nominal_bound_rad": NOMINAL_BOUND,
                            "after_s": NOMINAL_SETTLE_TIME},
-            "budget": {"trials": args.trials, "train_episodes": args.train_episodes,
+            "budget": {"rule": budget_rule(args.trials_per_dimension), "trials_per_dimension": args.trials_per_dimension,
+                       "trials": {c: budget(c, args.trials_per_dimension) for c in controllers},
+                       "train_episodes": args.train_episodes,
                        "batch_trials": args.batch_trials,
                        "validation_candidates": VALIDATION_CANDIDATES},
             "search_space": {c: {name: asdict(t) for name, t in search_space(c).items()}
                              for c in controllers},
-            "scenario_sets": sets.describe(), "optimization": asdict(log),
+            "scenario_sets": {str(seed): s.describe() for seed, s in sets.items()},
+            "optimization": {str(seed): asdict(log) for seed, log in logs.items()},
             "wall_time_s": wall}
 
 
@@ -143,8 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             search_space(controller)
         except ValueError as exc:
             parser.error(str(exc))
-    for option in ("trials", "train_episodes", "validation_episodes", "test_episodes",
-                   "batch_trials"):
+    for option in ("trials_per_dimension", "train_episodes", "validation_episodes",
+                   "test_episodes", "batch_trials"):
         if getattr(args, option) < 1:
             parser.error(f"--{option.replace('_', '-')} must be >= 1")
     if args.out is None and args.storage is None:
@@ -152,45 +180,62 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
     storage = open_storage(args.storage or args.out / "studies.journal")
-    prefix = args.study_name or "tuned" + ("-noisy" if args.noise else "") + (
+    prefix = args.study_name or "tuned" + _SUFFIX[args.conditions] + (
         "-pareto" if args.multi_objective else "")
 
     total_start = time.perf_counter()
-    sets = scenario_sets(args.seed, args.train_episodes, args.validation_episodes,
-                         args.test_episodes, noise=ENCODER_NOISE if args.noise else None,
-                         duration=args.duration)
-    try:
-        studies = {c: open_study(c, storage, sets, prefix=prefix,
-                                 multi_objective=args.multi_objective) for c in controllers}
-    except ValueError as exc:
-        parser.error(str(exc))
-    log = optimize(studies, sets, trials=args.trials, seed=args.seed,
-                   batch_trials=args.batch_trials, worker=args.worker,
-                   multi_objective=args.multi_objective, say=say)
+    sets, stages, logs = {}, {}, {}
+    for seed in args.seeds:
+        sets[seed] = scenario_sets(seed, args.train_episodes, args.validation_episodes,
+                                   args.test_episodes, conditions=args.conditions,
+                                   duration=args.duration)
+        try:
+            stages[seed] = {c: open_study(c, storage, sets[seed], prefix=f"{prefix}-s{seed}",
+                                          multi_objective=args.multi_objective,
+                                          trials_per_dimension=args.trials_per_dimension)
+                            for c in controllers}
+        except ValueError as exc:
+            parser.error(str(exc))
+        if say is not None:
+            print(f"puma-tune: study seed {seed}", file=say, flush=True)
+        logs[seed] = optimize(stages[seed], sets[seed], seed=seed, storage=storage,
+                              batch_trials=args.batch_trials, worker=args.worker,
+                              multi_objective=args.multi_objective,
+                              trials_per_dimension=args.trials_per_dimension, say=say)
+    optimization_time = sum(log.wall_time_s for log in logs.values())
     if args.trials_only or args.out is None:
         if say is not None:
-            print(f"puma-tune: {log.trials} trials in {log.wall_time_s:.1f} s", file=say)
+            print(f"puma-tune: {sum(log.trials for log in logs.values())} trials in "
+                  f"{optimization_time:.1f} s", file=say)
         return 0
     start = time.perf_counter()
-    selections = select(studies, sets)
+    selections = {seed: select(stages[seed], sets[seed]) for seed in args.seeds}
     validation_time = time.perf_counter() - start
     start = time.perf_counter()
-    tables = publication_tables(selections, sets)
-    wall = {"optimization": log.wall_time_s, "validation": validation_time,
+    first = args.seeds[0]
+    tables = publication_tables(selections, sets[first])  # the test sets of every seed
+    wall = {"optimization": optimization_time, "validation": validation_time,
             "test": time.perf_counter() - start}
     wall["total"] = time.perf_counter() - total_start
-    record = _record(argv, args, prefix, controllers, sets, log, wall)
+    record = _record(argv, args, prefix, controllers, sets, logs, wall)
     figure = None
     if args.multi_objective:
         figure = "pareto.png"
-        pareto_figure(studies).savefig(args.out / figure, dpi=130)
-    GainSet(name=prefix, controllers={c: s.gains for c, s in selections.items()}, metadata={
-        "description": f"Gains selected by puma-tune ({prefix}): see docs/tuning.md",
-        "study": {k: record[k] for k in ("command", "seed", "package_version", "objective",
-                                         "penalty", "constraint", "budget", "search_space",
-                                         "scenario_sets")},
-    }).save(args.out / f"{prefix}.json")
-    record["selections"] = {c: asdict(s) for c, s in selections.items()}
+        pareto_figure({c: stage.study for c, stage in stages[first].items()}).savefig(
+            args.out / figure, dpi=130)
+    for k, seed in enumerate(args.seeds):
+        name = prefix if k == 0 else f"{prefix}-s{seed}"
+        GainSet(name=name, controllers={c: s.gains for c, s in selections[seed].items()},
+                metadata={
+            "description": f"Gains selected by puma-tune ({prefix}, study seed {seed}): see "
+                           "docs/tuning.md",
+            "study": {"seed": seed, **{k: record[k] for k in (
+                "command", "conditions", "package_version", "objective", "penalty",
+                "constraint", "budget", "search_space")},
+                "scenario_sets": record["scenario_sets"][str(seed)]},
+        }).save(args.out / f"{name}.json")
+    record["selections"] = {str(seed): {c: asdict(s) for c, s in chosen.items()}
+                            for seed, chosen in selections.items()}
     record["tables"] = [t.to_dict() for t in tables]
     (args.out / "record.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n",
                                           encoding="utf-8")
@@ -200,6 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if say is not None:
         print(f"puma-tune: done in {wall['total']:.0f} s; outputs in {args.out}; score these "
               f"gains with: puma-eval --gains {args.out / (prefix + '.json')}", file=say)
+    return 0
 
 
 if __name__ == "__main__":

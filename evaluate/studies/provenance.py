@@ -166,7 +166,7 @@ def _tuning() -> Any:
     from evaluate.studies.tuning.objective import (EFFORT_DESCRIPTION, OBJECTIVE_DESCRIPTION,
                                                    scenario_sets, score_candidates)
     from evaluate.studies.tuning.space import search_space
-    from evaluate.studies.tuning.study import BUDGET_RULE, budget
+    from evaluate.studies.tuning.study import budget, budget_rule
 
     controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
     sets = scenario_sets(0, 4, 4, 4)
@@ -174,7 +174,7 @@ def _tuning() -> Any:
     scores, _ = score_candidates([(c, gains_class_of(c)().to_dict()) for c in controllers],
                                  probes, probes[0][0])
     return {"objective": OBJECTIVE_DESCRIPTION, "effort": EFFORT_DESCRIPTION,
-            "budget": BUDGET_RULE, "trials": {c: budget(c) for c in controllers},
+            "budget": budget_rule(), "trials": {c: budget(c) for c in controllers},
             "spaces": {c: {k: vars(v) for k, v in search_space(c).items()} for c in controllers},
             "sets": sets.describe(), "scores": [vars(s) for s in scores]}
 

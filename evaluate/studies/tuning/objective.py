@@ -1,8 +1,11 @@
 """What a tuning trial is scored on, and how: the scenario sets, the cost of an episode, the score.
 
-A study draws three sets of randomized episodes from its seed (training, validation, test) and
-keeps two more episodes apart: the fault-free ``nominal`` one, on which the constraint is
-checked, and the paper's scenario (:func:`scenario_sets`). A gain set's objective on a set of
+A study draws its training and validation sets of randomized episodes from its seed, under its
+conditions (:data:`CONDITIONS`: ideal joints, encoder noise, or the conditions of real joints),
+and is scored on two test sets drawn from fixed seeds of their own (:data:`TEST_SET_SEEDS`), the
+same for every study seed, so that the spread over study seeds and a second test set can be
+shown; it keeps two more episodes apart: the fault-free ``nominal`` one, on which the
+constraint is checked, and the paper's scenario (:func:`scenario_sets`). A gain set's objective on a set of
 episodes is the geometric mean of :func:`episode_cost`; :func:`score_candidates` scores any
 number of gain sets of any controllers in one batched run.
 """
@@ -13,6 +16,7 @@ import hashlib
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -25,11 +29,12 @@ from evaluate.studies import montecarlo
 from puma_env import scenarios
 from puma_env.faults import BiasFault
 from puma_env.scenario import Scenario
-from puma_env.sensors import SensorNoise
+from puma_env.sensors import PUMA560_ENCODER_RESOLUTION, SensorNoise
 
-__all__ = ["EFFORT_DESCRIPTION", "ENCODER_NOISE", "NOMINAL_BOUND", "NOMINAL_SETTLE_TIME",
-           "OBJECTIVE_DESCRIPTION", "ScenarioSets", "Score", "episodes_digest", "nominal_error",
-           "scenario_sets", "score_candidates", "set_seeds", "with_noise"]
+__all__ = ["CONDITIONS", "EFFORT_DESCRIPTION", "ENCODER_NOISE", "NOMINAL_BOUND",
+           "NOMINAL_SETTLE_TIME", "OBJECTIVE_DESCRIPTION", "REAL_JOINTS", "TEST_SET_SEEDS",
+           "ScenarioSets", "Score", "episodes_digest", "nominal_error", "scenario_sets",
+           "score_candidates", "set_seeds", "with_noise"]
 
 NOMINAL_BOUND = 1e-2  # rad, max |e| after NOMINAL_SETTLE_TIME on the nominal scenario
 NOMINAL_SETTLE_TIME = 0.5  # s
@@ -37,6 +42,22 @@ NOMINAL_SETTLE_TIME = 0.5  # s
 #: PUMA 560's coarsest joint encoder (joint 3, 1.17e-4 rad per count, std = count / sqrt(12))
 #: and the rate from a backward difference of two such readings at 1 ms (sqrt(2) q_std / dt).
 ENCODER_NOISE = SensorNoise(q_std=3.4e-5, qd_std=0.048)
+#: The conditions of real joints (``puma-tune --conditions real-joints``), as options of
+#: :func:`puma_env.scenarios.randomized`: drive lags of 2-10 ms and torque rate limits of
+#: 1e4-5e4 N m/s (the ``lagged`` family of ftc-v1), up to one sensor fault, a 0-2 step
+#: measurement delay, the PUMA 560's encoder resolution with the rate a 100 Hz filtered
+#: difference of the angle (the ``paper-measured`` family), and :data:`ENCODER_NOISE`.
+REAL_JOINTS: dict[str, Any] = {
+    "actuator_time_constant": (0.002, 0.01), "actuator_rate_limit": (1e4, 5e4),
+    "max_sensor_faults": 1, "measurement_delay_steps": (0, 2),
+    "encoder_resolution": tuple(PUMA560_ENCODER_RESOLUTION), "velocity_filter_hz": 100.0}
+#: What a study tunes on: its training and validation episodes and its nominal one.
+CONDITIONS = ("ideal", "encoder-noise", "real-joints")
+#: Seeds of the two test sets (``"A"`` the first, ``"B"`` the check of its verdicts), fixed for
+#: every study seed: 32-bit integers from ``SeedSequence(20261223)``, distinct from every
+#: training and validation seed of study seeds 0-99 (tested).
+TEST_SET_SEEDS: dict[str, int] = dict(zip(
+    ("A", "B"), (int(s) for s in np.random.SeedSequence(20261223).generate_state(2))))
 OBJECTIVE_DESCRIPTION = (
     "geometric mean over the training episodes of the summed IAE over joints 1-3 (rad s); a "
     f"diverged or failed episode adds 3 x {LOST_ERROR:.4g} rad x (time lost + {LOST_MARGIN:g} "
@@ -52,8 +73,12 @@ class ScenarioSets:
 
     Attributes
     ----------
-    train, validation, test : tuple of (Scenario, int)
-        ``evaluate.studies.montecarlo.sample_scenarios`` sets, each with its own seed (:attr:`seeds`).
+    train, validation : tuple of (Scenario, int)
+        ``evaluate.studies.montecarlo.sample_scenarios`` sets, each with its own seed
+        (:attr:`seeds`), under the study's :attr:`conditions`.
+    tests : dict of str to tuple of (Scenario, int)
+        The test sets ``"A"`` and ``"B"`` (:data:`TEST_SET_SEEDS`): ideal joints, noise-free;
+        scored noise-free and with :data:`ENCODER_NOISE`.
     nominal : Scenario
         The constraint's episode: ``nominal`` with a zero bias "fault" at
         :data:`NOMINAL_SETTLE_TIME`, which adds no torque but makes the online metrics record
@@ -61,28 +86,35 @@ class ScenarioSets:
     paper : Scenario
         The paper's scenario, which is in none of the sets.
     seeds : dict of str to int
-        Seed of each randomized set.
+        Seed of each randomized set (``train``, ``validation``, ``test A``, ``test B``).
+    conditions : str
+        One of :data:`CONDITIONS`.
     noise : SensorNoise
-        Sensor noise of the training, validation and nominal episodes (off by default).
+        Sensor noise of the training, validation and nominal episodes (off for ``ideal``).
     """
 
     train: tuple[tuple[Scenario, int], ...]
     validation: tuple[tuple[Scenario, int], ...]
-    test: tuple[tuple[Scenario, int], ...]
+    tests: dict[str, tuple[tuple[Scenario, int], ...]]
     nominal: Scenario
     paper: Scenario
     seeds: dict[str, int]
+    conditions: str
     noise: SensorNoise
 
     def describe(self) -> dict[str, Any]:
         """What defines the sets (for the study record and the gain file): per set its seed,
         size and a digest of its episodes, which changes if the sampler draws other ones."""
+        sets = {"train": self.train, "validation": self.validation,
+                **{f"test {name}": episodes for name, episodes in self.tests.items()}}
         return {"sampler": "puma_env.scenarios.randomized",
+                "conditions": self.conditions,
+                "options": REAL_JOINTS if self.conditions == "real-joints" else {},
                 "duration_s": self.train[0][0].duration,
                 "noise": self.noise.to_dict(),
-                **{name: {"seed": self.seeds[name], "episodes": len(getattr(self, name)),
-                          "digest": episodes_digest(getattr(self, name))}
-                   for name in ("train", "validation", "test")}}
+                **{name: {"seed": self.seeds[name], "episodes": len(episodes),
+                          "digest": episodes_digest(episodes)}
+                   for name, episodes in sets.items()}}
 
 
 def episodes_digest(episodes: Sequence[tuple[Scenario, int]]) -> str:
@@ -93,10 +125,12 @@ def episodes_digest(episodes: Sequence[tuple[Scenario, int]]) -> str:
 
 
 def set_seeds(seed: int) -> dict[str, int]:
-    """Seeds of the training, validation and test sets, drawn from ``seed``: three distinct
-    32-bit integers, none equal to the small seeds ``puma-eval --episodes`` uses by default."""
-    train, validation, test = (int(s) for s in np.random.SeedSequence(seed).generate_state(3))
-    return {"train": train, "validation": validation, "test": test}
+    """Seeds of the training and validation sets, drawn from the study seed, and of the test
+    sets (:data:`TEST_SET_SEEDS`): distinct 32-bit integers, none equal to the small seeds
+    ``puma-eval --episodes`` uses by default."""
+    train, validation, _ = (int(s) for s in np.random.SeedSequence(seed).generate_state(3))
+    return {"train": train, "validation": validation,
+            **{f"test {name}": s for name, s in TEST_SET_SEEDS.items()}}
 
 
 def with_noise(episodes: Sequence[tuple[Scenario, int]],
@@ -106,37 +140,55 @@ def with_noise(episodes: Sequence[tuple[Scenario, int]],
 
 
 def scenario_sets(seed: int, train: int, validation: int, test: int, *,
-                  noise: SensorNoise | None = None, duration: float | None = None
-                  ) -> ScenarioSets:
+                  conditions: str = "ideal", duration: float | None = None) -> ScenarioSets:
     """The training, validation and test sets of a study, and its nominal and paper episodes.
 
     Parameters
     ----------
     seed : int
-        Seed of the study; the sets' seeds come from it (:func:`set_seeds`).
+        Seed of the study; the training and validation sets' seeds come from it
+        (:func:`set_seeds`), the test sets' do not.
     train, validation, test : int
-        Episodes in each set.
-    noise : SensorNoise, optional
-        Measurement noise of the training and validation sets and of the nominal episode
-        (the test set is scored both without and with :data:`ENCODER_NOISE` anyway).
+        Episodes in each set (``test`` in each of the two test sets).
+    conditions : str
+        :data:`CONDITIONS`: ``"ideal"``, ``"encoder-noise"`` (:data:`ENCODER_NOISE` on the
+        training and validation sets and the nominal episode) or ``"real-joints"``
+        (:data:`REAL_JOINTS` options and :data:`ENCODER_NOISE`; the nominal episode on the same
+        drives and sensors, without faults). The test sets are the same for every condition.
     duration : float, optional
         Cut every episode to this length (s), for quick runs.
     """
-    noise = noise or SensorNoise()
+    if conditions not in CONDITIONS:
+        raise ValueError(f"conditions must be one of {CONDITIONS}, got {conditions!r}")
+    noise = SensorNoise() if conditions == "ideal" else ENCODER_NOISE
+    options = REAL_JOINTS if conditions == "real-joints" else {}
     seeds = set_seeds(seed)
+    sampler = partial(scenarios.randomized, **options)
 
-    def draw(name: str, n: int) -> tuple[tuple[Scenario, int], ...]:
-        return with_noise(montecarlo.sample_scenarios(seeds[name], n, duration=duration), noise)
+    def draw(name: str, n: int, tuned: bool) -> tuple[tuple[Scenario, int], ...]:
+        episodes = montecarlo.sample_scenarios(
+            seeds[name], n, sampler=sampler if tuned else scenarios.randomized,
+            duration=duration)
+        return with_noise(episodes, noise) if tuned else tuple(episodes)
 
     nominal = scenarios.nominal()
+    if options:  # the drives and sensors of real joints: a fault-free draw's
+        real = sampler(np.random.default_rng(seeds["train"]), max_faults=0,
+                       max_sensor_faults=0)
+        nominal = nominal.replace(actuator=real.actuator,
+                                  encoder_resolution=real.encoder_resolution,
+                                  velocity_filter_hz=real.velocity_filter_hz,
+                                  measurement_delay_steps=real.measurement_delay_steps)
     nominal = nominal.replace(
         faults=(BiasFault(joint=1, onset=NOMINAL_SETTLE_TIME, magnitude=0.0),),
         sensor_noise=noise)
     paper = scenarios.paper()
     if duration is not None:
         nominal, paper = nominal.truncated(duration), paper.truncated(duration)
-    return ScenarioSets(train=draw("train", train), validation=draw("validation", validation),
-                        test=draw("test", test), nominal=nominal, paper=paper, seeds=seeds,
+    return ScenarioSets(train=draw("train", train, True),
+                        validation=draw("validation", validation, True),
+                        tests={name: draw(f"test {name}", test, False) for name in TEST_SET_SEEDS},
+                        nominal=nominal, paper=paper, seeds=seeds, conditions=conditions,
                         noise=noise)
 
 

@@ -22,6 +22,7 @@ from evaluate.studies.tuning.selection import (VALIDATION_CANDIDATES, ResultTabl
                                                pareto_front)
 from evaluate.studies.tuning.space import EDGE_FRACTION, default_point
 from evaluate.studies.tuning.study import completed, is_feasible
+from evaluate.studies.tuning.verdicts import TIE, pair_verdicts, seed_scores
 
 __all__ = ["gains_markdown", "pareto_figure", "report_markdown", "table_markdown"]
 
@@ -76,7 +77,7 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
                      else friedman.note)
     lines += ["", f"All {episodes} episodes of every row; the interval is a paired BCa bootstrap "
                   "of the mean log cost. Friedman test across the "
-                  f"{n_rows} rows: {friedman_text}; worse* / better* = significantly worse / better than "
+                  f"{n_rows} row{'s' if n_rows != 1 else ''}: {friedman_text}; worse* / better* = significantly worse / better than "
                   f"the best-ranked row at {alpha:g} (Wilcoxon signed-rank, Holm-corrected; "
                   "the direction is the sign of the signed-rank sum of the paired "
                   "differences)."]
@@ -102,57 +103,140 @@ def gains_markdown(selection: Selection) -> str:
     return "\n".join(lines) + "\n"
 
 
-def report_markdown(record: Mapping[str, Any], selections: Mapping[str, Selection],
+def _spread_markdown(tables: Sequence[ResultTable], controllers: Sequence[str],
+                     seeds: Sequence[int]) -> str:
+    """Per test table and controller: the defaults' score and the tuned score of every study
+    seed (geometric mean cost, rad s)."""
+    head = " | ".join(f"seed {s}" for s in seeds)
+    lines = ["**Spread over study seeds.** Geometric mean of the penalised summed IAE (rad s) "
+             f"on each test table, of the defaults and of the tuned gains of each study seed "
+             f"(seed {seeds[0]}'s are the gain file).", "",
+             f"| Test table | Controller | Default | {head} | Tuned: min-max |",
+             "| --- | --- | ---: | " + " | ".join("---:" for _ in seeds) + " | --- |"]
+    for table in tables:
+        if table.costs.shape[0] < 2:
+            continue
+        for c in controllers:
+            scores = seed_scores(table, c, seeds)
+            default = geometric_mean(table.costs[:, table.rows.index(c)])
+            lines.append(f"| {table.title.split(' (')[0]} | {label(c)} | {_fmt(default)} | "
+                         + " | ".join(_fmt(x) for x in scores)
+                         + f" | {_fmt(min(scores))}-{_fmt(max(scores))} |")
+    return "\n".join(lines) + "\n"
+
+
+def _verdicts_markdown(tables: Sequence[ResultTable], controllers: Sequence[str],
+                       seeds: Sequence[int]) -> str:
+    """The verdicts between the tuned controllers on test set A, checked on test set B, for
+    each noise condition (:func:`evaluate.studies.tuning.verdicts.pair_verdicts`)."""
+    by_title = {t.title.split(" (")[0]: t for t in tables}
+    lines = ["**Verdicts between tuned controllers.** Per study seed, a Wilcoxon signed-rank "
+             "test of the paired episode costs of the two controllers' tuned gains, "
+             "Holm-corrected over the pairs; the mark says how the second controller compares "
+             "with the first (better* / worse* by the sign of the signed-rank sum, n.s.). A "
+             f"verdict is stated only where every study seed shows it, else \"{TIE}\"; test "
+             "set B, drawn independently, checks the verdicts of test set A."]
+    for noise in ("noise-free", "encoder noise"):
+        a, b = by_title.get(f"Test set A, {noise}"), by_title.get(f"Test set B, {noise}")
+        if a is None or b is None or a.costs.shape[0] < 2:
+            continue
+        lines += ["", f"*{noise.capitalize()}:*", "",
+                  "| First | Second | Test A: per seed | Test A: verdict | Test B: per seed | "
+                  "Test B: verdict | Holds on B |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for va, vb in zip(pair_verdicts(a, controllers, seeds),
+                          pair_verdicts(b, controllers, seeds)):
+            holds = ("-" if va.verdict == TIE else "yes" if vb.verdict == va.verdict else "no")
+            lines.append(f"| {label(va.first)} | {label(va.second)} | {' '.join(va.marks)} | "
+                         f"{_named(va.verdict)} | {' '.join(vb.marks)} | {_named(vb.verdict)} | "
+                         f"{holds} |")
+    return "\n".join(lines) + "\n"
+
+
+def _named(verdict: str) -> str:
+    """A verdict with the controller's label (``"PID better"``)."""
+    if verdict == TIE:
+        return verdict
+    controller, _, rest = verdict.partition(" ")
+    return f"{label(controller)} {rest}"
+
+
+def report_markdown(record: Mapping[str, Any],
+                    selections: Mapping[int, Mapping[str, Selection]],
                     tables: Sequence[ResultTable], figure: str | None = None) -> str:
-    """The study's report: budget and wall time, selection, tuned gains, edge warnings and
-    the test tables (the text ``docs/tuning.md`` shows)."""
+    """The study's report: budget and wall time, selection, tuned gains, edge warnings, the
+    test tables (defaults and the first seed's gains), the spread over study seeds and the
+    verdicts (the text ``docs/tuning.md`` shows)."""
     budget, timing = record["budget"], record["wall_time_s"]
-    log = record["optimization"]
-    sets = record["scenario_sets"]
+    seeds = list(selections)
+    first = selections[seeds[0]]
+    controllers = list(first)
+    sets = record["scenario_sets"][str(seeds[0])]
+    logs = record["optimization"]
     noise = sets["noise"]
     mode = ("tracking and effort (multi-objective TPE)" if record["effort"] else "tracking") + (
-        ", encoder noise" if noise["q_std"] or noise["qd_std"] else ", noise-free")
+        f", {record['conditions']} conditions")
+    trials = sum(log["trials"] for log in logs.values())
+    episodes = sum(log["episodes"] for log in logs.values())
+    arm_steps = sum(log["arm_steps"] for log in logs.values())
+    rounds = sum(log["rounds"] for log in logs.values())
+    rounds_text = f"{rounds} batched round" + ("s" if rounds != 1 else "")
+    widenings = {c: [len(logs[str(seed)]["widenings"].get(c, [])) for seed in seeds]
+                 for c in controllers}
     lines = [
         f"### Study `{record['study_name']}`: {mode}", "",
         f"Command: `{record['command']}`", "",
         "| Budget | |", "| --- | --- |",
-        f"| Controllers | {', '.join(label(c) for c in selections)} |",
-        f"| Trials per controller | {budget['trials']} (trial 0 = the defaults), TPE "
-        f"(multivariate, constant liar), seed {record['seed']}, "
-        f"{budget['batch_trials']} trials per controller per round |",
-        f"| Training set | {sets['train']['episodes']} randomized episodes "
-        f"(seed {sets['train']['seed']}) + the nominal episode, per trial |",
-        f"| Validation set | {sets['validation']['episodes']} episodes (seed "
-        f"{sets['validation']['seed']}), the defaults and the {VALIDATION_CANDIDATES} best "
-        "feasible trials re-scored |",
-        f"| Test set | {sets['test']['episodes']} episodes (seed {sets['test']['seed']}), "
+        f"| Controllers | {', '.join(label(c) for c in controllers)} |",
+        f"| Rule | {budget['rule']} |",
+        "| Trials per controller (first stage) | " + ", ".join(
+            f"{label(c)} {n}" for c, n in budget["trials"].items()) + " |",
+        "| Widened stages per study seed | " + ", ".join(
+            f"{label(c)} {'/'.join(map(str, w))}" for c, w in widenings.items()) + " |",
+        f"| Study seeds | {', '.join(map(str, seeds))} (TPE, multivariate, constant liar; "
+        f"{budget['batch_trials']} trials per controller per round); the gain file is seed "
+        f"{seeds[0]}'s |",
+        f"| Training set | {sets['train']['episodes']} randomized episodes per study seed "
+        f"(seed {seeds[0]}: {sets['train']['seed']}) + the nominal episode, per trial |",
+        f"| Validation set | {sets['validation']['episodes']} episodes per study seed, the "
+        f"defaults and the {VALIDATION_CANDIDATES} best feasible trials re-scored |",
+        f"| Test sets | A and B, {sets['test A']['episodes']} episodes each (seeds "
+        f"{sets['test A']['seed']}, {sets['test B']['seed']}; the same for every study seed), "
         "noise-free and with encoder noise, + the paper scenario |",
         f"| Episode length | {sets['duration_s']:g} s at 1 ms |",
-        f"| Tuning noise | q_std = {noise['q_std']:g} rad, qd_std = {noise['qd_std']:g} rad/s |"
-        if noise["q_std"] or noise["qd_std"] else "| Tuning noise | none |",
-        f"| Optimization | {log['trials']} trials, {log['episodes']} episodes "
-        f"({log['arm_steps']:.3g} arm-steps) in {log['rounds']} batched rounds: "
-        f"{timing['optimization']:.0f} s, {log['arm_steps'] / timing['optimization']:.3g} "
-        "arm-steps/s |",
+        f"| Tuning conditions | {record['conditions']}"
+        + (f": q_std = {noise['q_std']:g} rad, qd_std = {noise['qd_std']:g} rad/s"
+           if noise["q_std"] or noise["qd_std"] else "")
+        + (f"; randomized() options {record['real_joints']}" if record["real_joints"] else "")
+        + " |",
+        f"| Optimization | {trials} trials, {episodes} episodes ({arm_steps:.3g} arm-steps) "
+        f"in {rounds_text}: {timing['optimization']:.0f} s, "
+        f"{arm_steps / timing['optimization']:.3g} arm-steps/s |",
         f"| Validation, test | {timing['validation']:.0f} s, {timing['test']:.0f} s |",
         f"| Wall time, total | {timing['total']:.0f} s ({timing['total'] / 60:.1f} min) |",
         "", "Selection (objective: geometric mean of the penalised summed IAE, rad s):", "",
-        "| Controller | Feasible trials | Train: default | Train: best | Selected trial | "
-        "Train: selected | Validation: default | Validation: selected |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for s in selections.values():
-        lines.append(f"| {label(s.controller)} | {s.feasible}/{s.trials} | "
-                     f"{_fmt(s.default_train_objective)} | {_fmt(s.best_train_objective)} | "
-                     f"{s.trial} | {_fmt(s.train_objective)} | "
-                     f"{_fmt(s.default_validation_objective)} | "
-                     f"{_fmt(s.validation_objective)} |")
-    edges = [e for s in selections.values() for e in s.edges]
-    lines += ["", "Edge warnings: " + ("; ".join(edges) if edges else
-                                       "none (no selected multiplier within "
+        "| Controller | Study seed | Feasible trials | Train: default | Train: best | "
+        "Selected trial | Train: selected | Validation: default | Validation: selected |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for c in controllers:
+        for seed in seeds:
+            s = selections[seed][c]
+            lines.append(f"| {label(c)} | {seed} | {s.feasible}/{s.trials} | "
+                         f"{_fmt(s.default_train_objective)} | {_fmt(s.best_train_objective)} | "
+                         f"{s.trial} | {_fmt(s.train_objective)} | "
+                         f"{_fmt(s.default_validation_objective)} | "
+                         f"{_fmt(s.validation_objective)} |")
+    edges = [f"{e} (seed {seed})" for seed in seeds for s in selections[seed].values()
+             for e in s.edges]
+    lines += ["", "Edge warnings (after the widenings): " + (
+        "; ".join(edges) if edges else "none (no selected multiplier within "
                                        f"{EDGE_FRACTION:.0%} of a bound of its range).")]
-    lines += ["", "Tuned gains:", ""]
-    lines += [gains_markdown(s) for s in selections.values()]
-    lines += [table_markdown(t) for t in tables]
+    lines += ["", f"Tuned gains (study seed {seeds[0]}, the gain file):", ""]
+    lines += [gains_markdown(s) for s in first.values()]
+    shown = [row for c in controllers for row in (c, f"{c} tuned")]
+    lines += [table_markdown(t.only(shown)) for t in tables]
+    lines += [_spread_markdown(tables, controllers, seeds)]
+    if len(seeds) > 1:
+        lines += [_verdicts_markdown(tables, controllers, seeds)]
     if figure is not None:
         lines += [f"![Pareto fronts]({figure})", ""]
     return "\n".join(lines)

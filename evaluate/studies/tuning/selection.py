@@ -18,7 +18,7 @@ from agents.registry import gains_class_of
 from evaluate.studies.tuning.objective import (ENCODER_NOISE, ScenarioSets, score_candidates,
                                                with_noise)
 from evaluate.studies.tuning.space import default_point, edge_warnings
-from evaluate.studies.tuning.study import completed, is_feasible
+from evaluate.studies.tuning.study import Stage, completed, is_feasible
 from puma_env.sensors import SensorNoise
 
 __all__ = ["VALIDATION_CANDIDATES", "ResultTable", "Selection", "pareto_front",
@@ -60,7 +60,9 @@ class Selection:
     trials, feasible : int
         Complete trials of the study, and how many meet the nominal bound.
     edges : tuple of str
-        :func:`edge_warnings` of the selected point.
+        :func:`edge_warnings` of the selected point, in the last stage's ranges.
+    widenings : int
+        Widened stages the study ran (:func:`evaluate.studies.tuning.study.optimize`).
     """
 
     controller: str
@@ -75,17 +77,18 @@ class Selection:
     trials: int
     feasible: int
     edges: tuple[str, ...]
+    widenings: int = 0
 
 
-def select(studies: Mapping[str, Any], sets: ScenarioSets,
+def select(stages: Mapping[str, Stage], sets: ScenarioSets,
            candidates: int = VALIDATION_CANDIDATES) -> dict[str, Selection]:
     """Re-score every study's best feasible trials and its defaults on the validation set
     (one batched run for all controllers) and keep, per controller, the lowest validation
     objective. The defaults are among the candidates, so the reported gains are never worse
     than the defaults on the validation set either."""
     shortlists = {}
-    for controller, study in studies.items():
-        trials = completed(study)
+    for controller, stage in stages.items():
+        trials = completed(stage.study)
         default = next(t for t in trials if t.params == default_point(controller))
         best = sorted((t for t in trials if is_feasible(t)),
                       key=lambda t: t.user_attrs["objective"])
@@ -94,11 +97,11 @@ def select(studies: Mapping[str, Any], sets: ScenarioSets,
     gains = [gains_class_of(c).from_multipliers(t.params).to_dict() for c, t in flat]
     scores, _ = score_candidates(list(zip([c for c, _ in flat], gains)), sets.validation)
     chosen: dict[str, Selection] = {}
-    for controller, study in studies.items():
+    for controller, stage in stages.items():
         rows = [(t, g, s) for (c, t), g, s in zip(flat, gains, scores) if c == controller]
         default_trial, _, default_score = rows[0]
         trial, trial_gains, score = min(rows, key=lambda row: row[2].objective)
-        trials = completed(study)
+        trials = completed(stage.study)
         feasible = [t for t in trials if is_feasible(t)]
         chosen[controller] = Selection(
             controller=controller, trial=trial.number, multipliers=dict(trial.params),
@@ -109,7 +112,8 @@ def select(studies: Mapping[str, Any], sets: ScenarioSets,
             best_train_objective=min((t.user_attrs["objective"] for t in feasible),
                                      default=default_trial.user_attrs["objective"]),
             trials=len(trials), feasible=len(feasible),
-            edges=tuple(edge_warnings(controller, trial.params)))
+            edges=tuple(edge_warnings(controller, stage.space, trial.params)),
+            widenings=stage.widening)
     return chosen
 
 
@@ -121,7 +125,9 @@ class ResultTable:
     ----------
     title : str
     rows : tuple of str
-        ``"<controller>"`` and ``"<controller> tuned"``, in that order per controller.
+        Per controller ``"<controller>"`` (the defaults) and ``"<controller> tuned"`` (the
+        first study seed's gains, the shipped ones), then ``"<controller> tuned s<seed>"`` for
+        the other study seeds.
     costs : ndarray, shape (episodes, rows)
         :func:`episode_cost` of every episode and row.
     completed : ndarray of bool, shape (episodes, rows)
@@ -133,29 +139,51 @@ class ResultTable:
     costs: np.ndarray
     completed: np.ndarray
 
+    def only(self, rows: Sequence[str]) -> ResultTable:
+        """The table restricted to ``rows``, in that order."""
+        index = [self.rows.index(r) for r in rows]
+        return ResultTable(self.title, tuple(rows), self.costs[:, index],
+                           self.completed[:, index])
+
     def to_dict(self) -> dict[str, Any]:
         return {"title": self.title, "rows": list(self.rows), "costs": self.costs.tolist(),
                 "completed": self.completed.tolist()}
 
 
-def publication_tables(selections: Mapping[str, Selection],
+def row_name(controller: str, seed_index: int | None, seed: int = 0) -> str:
+    """The row of a :class:`ResultTable`: the defaults (``seed_index`` None), the first study
+    seed's gains (0) or another seed's."""
+    if seed_index is None:
+        return controller
+    return f"{controller} tuned" if seed_index == 0 else f"{controller} tuned s{seed}"
+
+
+def publication_tables(selections: Mapping[int, Mapping[str, Selection]],
                        sets: ScenarioSets) -> list[ResultTable]:
-    """Default and tuned gains on the test set, noise-free and with :data:`ENCODER_NOISE`,
-    and on the paper's scenario (noise-free), all in one batched run."""
+    """Default gains and the gains of every study seed on each test set, noise-free and with
+    :data:`ENCODER_NOISE`, and on the paper's scenario (noise-free), all in one batched run.
+
+    ``selections`` maps each study seed to its selections, the first seed first.
+    """
     rows, candidates = [], []
-    for controller, selection in selections.items():
-        default = gains_class_of(controller)().to_dict()
-        rows += [controller, f"{controller} tuned"]
-        candidates += [(controller, default), (controller, selection.gains)]
-    clean = tuple((s.replace(sensor_noise=SensorNoise()), seed) for s, seed in sets.test)
-    noisy = with_noise(clean, ENCODER_NOISE)
-    paper = ((sets.paper, 0),)
-    episodes = clean + noisy + paper
+    first = next(iter(selections.values()))
+    for controller in first:
+        rows.append(row_name(controller, None))
+        candidates.append((controller, gains_class_of(controller)().to_dict()))
+        for k, (seed, chosen) in enumerate(selections.items()):
+            rows.append(row_name(controller, k, seed))
+            candidates.append((controller, chosen[controller].gains))
+    parts, episodes = [], []
+    for name, test in sets.tests.items():
+        clean = tuple((s.replace(sensor_noise=SensorNoise()), seed) for s, seed in test)
+        for title, block in ((f"Test set {name}, noise-free", clean),
+                             (f"Test set {name}, encoder noise", with_noise(clean, ENCODER_NOISE))):
+            parts.append((f"{title} ({len(block)} episodes)",
+                          slice(len(episodes), len(episodes) + len(block))))
+            episodes += block
+    parts.append(("Paper scenario (not in any set)", slice(len(episodes), len(episodes) + 1)))
+    episodes.append((sets.paper, 0))
     scores, runs = score_candidates(candidates, episodes)
     costs = np.array([s.costs for s in scores]).T
     done = np.array([[r.status == "ok" for r in run] for run in runs]).T
-    parts = ((f"Test set, noise-free ({len(clean)} episodes)", slice(0, len(clean))),
-             (f"Test set, encoder noise ({len(clean)} episodes)",
-              slice(len(clean), 2 * len(clean))),
-             ("Paper scenario (not in any set)", slice(2 * len(clean), len(episodes))))
     return [ResultTable(title, tuple(rows), costs[part], done[part]) for title, part in parts]

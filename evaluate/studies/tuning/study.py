@@ -9,25 +9,36 @@ in one batched run (:func:`evaluate.studies.tuning.objective.score_candidates`).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.gains import Tunable
 from agents.registry import gains_class_of
 from evaluate.studies.tuning.objective import (EFFORT_DESCRIPTION, NOMINAL_BOUND,
                                                OBJECTIVE_DESCRIPTION, ScenarioSets,
                                                score_candidates)
-from evaluate.studies.tuning.space import default_point, suggest
+from evaluate.studies.tuning.space import (default_point, distributions, search_space, suggest,
+                                           widened)
 
-__all__ = ["DEFAULT_BATCH_TRIALS", "OptimizationLog", "completed", "is_feasible", "open_storage",
-           "open_study", "optimize", "study_config"]
+__all__ = ["DEFAULT_BATCH_TRIALS", "MAX_WIDENINGS", "OptimizationLog", "Stage",
+           "TRIALS_PER_DIMENSION", "WIDENING_SHARE", "budget", "budget_rule", "completed", "is_feasible",
+           "open_storage", "open_study", "optimize", "study_config"]
 
 #: Trials asked per controller in each batched round, by default.
 DEFAULT_BATCH_TRIALS = 8
+#: Trials of a first stage per dimension of the controller's space.
+TRIALS_PER_DIMENSION = 12
+#: A widened stage adds this share of the first stage's budget.
+WIDENING_SHARE = 1 / 3
+#: At most this many widened stages follow the first.
+MAX_WIDENINGS = 2
+
 
 
 def open_storage(spec: str | Path) -> Any:
@@ -48,28 +59,110 @@ def study_config(sets: ScenarioSets, multi_objective: bool) -> dict[str, Any]:
             "duration_s": sets.train[0][0].duration}
 
 
-def open_study(controller: str, storage: Any, sets: ScenarioSets, *, prefix: str,
-               multi_objective: bool) -> Any:
-    """Create or load the study of ``controller`` in ``storage``, with trial 0 enqueued.
+def budget_rule(trials_per_dimension: int = TRIALS_PER_DIMENSION) -> str:
+    """The budget rule, stated before the runs and applied to every controller alike."""
+    return (f"{trials_per_dimension} trials per dimension of the search space (trial 0 = the "
+            "defaults); when the best feasible training trial then sits within 2 % of a bound "
+            "of a log range, that range is widened 10 times beyond the bound and a third of "
+            "the first budget is added (the trials so far copied into the widened study), at "
+            f"most {MAX_WIDENINGS} times; linear ranges are not widened")
 
-    The study is named ``"<prefix>-<controller>"``; it records :func:`study_config` and
-    refuses to resume under another one.
+
+def budget(controller: str, trials_per_dimension: int = TRIALS_PER_DIMENSION) -> int:
+    """Trials of a controller's first stage: ``trials_per_dimension`` x its space's dimension
+    (:data:`BUDGET_RULE`)."""
+    return trials_per_dimension * len(search_space(controller))
+
+
+@dataclass
+class Stage:
+    """The study of one controller on one range of its space.
+
+    Attributes
+    ----------
+    controller : str
+    study : optuna.Study
+        Named ``"<prefix>-<controller>"`` for the first stage, ``"...-widened-<k>"`` after
+        ``k`` widenings; a widened study holds copies of every trial of the one before.
+    space : dict of str to Tunable
+        The ranges of this stage (the declared space, widened ``widening`` times).
+    trials : int
+        Trials the study holds when the stage is done (copies included).
+    widening : int
     """
+
+    controller: str
+    study: Any
+    space: dict[str, Tunable]
+    trials: int
+    widening: int = 0
+
+
+def _create(name: str, storage: Any, sets: ScenarioSets, multi_objective: bool,
+            space: Mapping[str, Tunable]) -> Any:
     import optuna
 
     study = optuna.create_study(
-        storage=storage, study_name=f"{prefix}-{controller}", load_if_exists=True,
+        storage=storage, study_name=name, load_if_exists=True,
         directions=["minimize", "minimize"] if multi_objective else ["minimize"])
-    config = study_config(sets, multi_objective)
+    config = {**study_config(sets, multi_objective),
+              "space": {k: asdict(t) for k, t in space.items()}}
     recorded = study.user_attrs.get("config")
     if recorded is None:
         study.set_user_attr("config", config)
     elif recorded != config:
-        raise ValueError(f"study {study.study_name!r} in this storage was run with another "
+        raise ValueError(f"study {name!r} in this storage was run with another "
                          f"configuration: {recorded} (now {config}); use another --study-name "
                          "or storage")
-    study.enqueue_trial(default_point(controller), skip_if_exists=True)
     return study
+
+
+def open_study(controller: str, storage: Any, sets: ScenarioSets, *, prefix: str,
+               multi_objective: bool, trials_per_dimension: int = TRIALS_PER_DIMENSION
+               ) -> Stage:
+    """Create or load the first stage of ``controller``'s study in ``storage``, with trial 0
+    (the defaults) enqueued.
+
+    The study is named ``"<prefix>-<controller>"``; it records :func:`study_config` and its
+    space, and refuses to resume under another one.
+    """
+    space = search_space(controller)
+    study = _create(f"{prefix}-{controller}", storage, sets, multi_objective, space)
+    study.enqueue_trial(default_point(controller), skip_if_exists=True)
+    return Stage(controller, study, space, budget(controller, trials_per_dimension))
+
+
+def _best(study: Any) -> Any:
+    """The feasible complete trial of lowest objective (trial 0 if none is feasible)."""
+    trials = completed(study)
+    feasible = [t for t in trials if is_feasible(t)] or trials[:1]
+    return min(feasible, key=lambda t: t.user_attrs["objective"])
+
+
+def _widen(stage: Stage, storage: Any, sets: ScenarioSets, multi_objective: bool,
+           trials_per_dimension: int) -> Stage | None:
+    """The next stage of ``stage``: the ranges its best trial sits near widened
+    (:func:`evaluate.studies.tuning.space.widened`), every trial copied into a new study, and
+    :data:`WIDENING_SHARE` of the first stage's budget more; None when no range is widened or
+    after :data:`MAX_WIDENINGS`."""
+    import optuna
+    from optuna.trial import TrialState
+
+    space = widened(stage.space, _best(stage.study).params)
+    if space is None or stage.widening >= MAX_WIDENINGS:
+        return None
+    base = stage.study.study_name.split("-widened-")[0]
+    study = _create(f"{base}-widened-{stage.widening + 1}", storage, sets, multi_objective,
+                    space)
+    copied = [t for t in stage.study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    if not study.trials:
+        dists = distributions(space)
+        for t in copied:
+            study.add_trial(optuna.trial.create_trial(
+                params=t.params, distributions=dists, values=t.values,
+                user_attrs=t.user_attrs, system_attrs=t.system_attrs))
+    extra = math.ceil(WIDENING_SHARE * budget(stage.controller, trials_per_dimension))
+    return Stage(stage.controller, study, space, len(copied) + extra, stage.widening + 1)
 
 
 def _sampler(seed: int, worker: int, asked: int) -> Any:
@@ -91,18 +184,24 @@ class OptimizationLog:
     episodes: int = 0
     arm_steps: int = 0
     wall_time_s: float = 0.0
+    widenings: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
 
 
-def optimize(studies: Mapping[str, Any], sets: ScenarioSets, *, trials: int, seed: int,
+def optimize(stages: dict[str, Stage], sets: ScenarioSets, *, seed: int, storage: Any,
              batch_trials: int = DEFAULT_BATCH_TRIALS, worker: int = 0,
-             multi_objective: bool = False, say: Any = None) -> OptimizationLog:
-    """Run every study until it has ``trials`` trials, in rounds of one batched evaluation.
+             multi_objective: bool = False,
+             trials_per_dimension: int = TRIALS_PER_DIMENSION,
+             say: Any = None) -> OptimizationLog:
+    """Run every controller's stages until its budget is spent, in rounds of one batched
+    evaluation; ``stages`` is updated in place to each controller's last stage.
 
-    Each round asks up to ``batch_trials`` trials of every study that has fewer than
+    Each round asks up to ``batch_trials`` trials of every stage that has fewer than its
     ``trials`` (trials another process is running count), builds their gains, scores them all
     on the training set and the nominal episode in one :func:`score_candidates` call, and tells
     each study its values: the objective (and the effort, ``multi_objective``), with the
-    score's parts as user attributes and the nominal bound as the trial's constraint.
+    score's parts as user attributes and the nominal bound as the trial's constraint. A stage
+    whose budget is spent is followed by a widened one when its best trial sits near a bound
+    (:func:`_widen`), the same rule for every controller.
     """
     from optuna.trial import TrialState
 
@@ -111,25 +210,41 @@ def optimize(studies: Mapping[str, Any], sets: ScenarioSets, *, trials: int, see
     steps = sum(s.num_steps for s, _ in sets.train) + sets.nominal.num_steps
     while True:
         asked = []
-        for controller, study in studies.items():
-            started = len(study.get_trials(deepcopy=False, states=(
+        for controller, stage in stages.items():
+            started = len(stage.study.get_trials(deepcopy=False, states=(
                 TrialState.COMPLETE, TrialState.RUNNING, TrialState.FAIL, TrialState.PRUNED)))
-            room = min(batch_trials, trials - started)
+            room = min(batch_trials, stage.trials - started)
             if room <= 0:
                 continue
-            study.sampler = _sampler(seed, worker, len(study.trials))
+            stage.study.sampler = _sampler(seed, worker, len(stage.study.trials))
             for _ in range(room):
-                trial = study.ask()
+                trial = stage.study.ask()
                 try:
                     gains = gains_class_of(controller).from_multipliers(
-                        suggest(trial, controller))
+                        suggest(trial, stage.space))
                 except ValueError as exc:  # a search space that reaches invalid gains
                     trial.set_user_attr("error", str(exc))
-                    study.tell(trial, state=TrialState.FAIL)
+                    stage.study.tell(trial, state=TrialState.FAIL)
                     continue
-                asked.append((controller, study, trial, gains.to_dict()))
+                asked.append((controller, stage.study, trial, gains.to_dict()))
         if not asked:
-            break
+            grown = {c: _widen(stage, storage, sets, multi_objective, trials_per_dimension)
+                     for c, stage in stages.items()
+                     if len(completed(stage.study)) >= stage.trials}
+            grown = {c: g for c, g in grown.items() if g is not None}
+            if not grown:
+                break
+            for controller, stage in grown.items():
+                log.widenings.setdefault(controller, []).append(
+                    {"study": stage.study.study_name, "trials": stage.trials,
+                     "space": {k: asdict(t) for k, t in stage.space.items()}})
+                if say is not None:
+                    changed = [k for k in stage.space if stage.space[k] != stages[controller].space[k]]
+                    print(f"puma-tune: {controller}: best trial near the edge of "
+                          f"{', '.join(changed)}; widened (stage {stage.widening})", file=say,
+                          flush=True)
+            stages.update(grown)
+            continue
         round_start = time.perf_counter()
         scores, _ = score_candidates([(c, g) for c, _, _, g in asked], sets.train, sets.nominal)
         for (controller, study, trial, _), score in zip(asked, scores):
