@@ -24,14 +24,17 @@ from evaluate.cli import puma_eval
 from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
 from evaluate.scoring.cost import LOST_ERROR, episode_cost, episode_effort, geometric_mean
 from evaluate.scoring.metrics import EpisodeMetrics
-from evaluate.studies.tuning.objective import (NOMINAL_SETTLE_TIME, ScenarioSets, nominal_error,
-                                               scenario_sets, score_candidates)
+from evaluate.studies.tuning.objective import (ENCODER_NOISE, NOMINAL_SETTLE_TIME, REAL_JOINTS,
+                                               TEST_SET_SEEDS, ScenarioSets, nominal_error,
+                                               scenario_sets, score_candidates, set_seeds)
 from evaluate.studies.tuning.report import table_markdown
 from evaluate.studies.tuning.selection import publication_tables, select
-from evaluate.studies.tuning.space import default_point, edge_warnings
-from evaluate.studies.tuning.study import (completed, is_feasible, open_storage, open_study,
-                                           optimize)
+from evaluate.studies.tuning.space import (default_point, distributions, edge_warnings,
+                                           search_space, widened)
+from evaluate.studies.tuning.study import (budget, completed, is_feasible, open_storage,
+                                           open_study, optimize)
 from puma_env.faults import BiasFault
+from puma_env.sensors import SensorNoise
 
 optuna = pytest.importorskip("optuna")
 
@@ -41,16 +44,18 @@ TUNABLE = [name for name in agents.registry.available()
 DURATION = 0.3  # s, every episode of the small studies
 
 
-def tiny_sets(train: int = 2, noise=None) -> ScenarioSets:
-    return scenario_sets(0, train, 2, 2, noise=noise, duration=DURATION)
+def tiny_sets(train: int = 2, conditions: str = "ideal") -> ScenarioSets:
+    return scenario_sets(0, train, 2, 2, conditions=conditions, duration=DURATION)
 
 
-def run_study(controllers, storage, trials: int, seed: int = 0, batch_trials: int = 2):
+def run_study(controllers, storage, trials_per_dimension: int = 1, seed: int = 0,
+              batch_trials: int = 2):
     sets = tiny_sets()
-    studies = {c: open_study(c, storage, sets, prefix="test", multi_objective=False)
-               for c in controllers}
-    optimize(studies, sets, trials=trials, seed=seed, batch_trials=batch_trials)
-    return studies, sets
+    stages = {c: open_study(c, storage, sets, prefix="test", multi_objective=False,
+                            trials_per_dimension=trials_per_dimension) for c in controllers}
+    optimize(stages, sets, seed=seed, storage=storage, batch_trials=batch_trials,
+             trials_per_dimension=trials_per_dimension)
+    return stages, sets
 
 
 # --- search spaces ---------------------------------------------------------------------------
@@ -110,12 +115,31 @@ def test_bad_declarations_are_refused():
 
 
 def test_edges_are_detected_on_log_and_linear_ranges():
-    assert edge_warnings("pid", {"kp": 0.0101, "ki": 1.0, "kd": 99.0}) == [
+    pid, nftsmc = search_space("pid"), search_space("nftsmc")
+    assert edge_warnings("pid", pid, {"kp": 0.0101, "ki": 1.0, "kd": 99.0}) == [
         "pid.kp at the lower edge of its range: multiplier 0.0101 in [0.01, 100]",
         "pid.kd at the upper edge of its range: multiplier 99 in [0.01, 100]"]
     point = {**default_point("nftsmc"), "l2": 1.295}
-    assert [w.split(" at ")[0] for w in edge_warnings("nftsmc", point)] == ["nftsmc.l2"]
-    assert edge_warnings("nftsmc", default_point("nftsmc")) == []
+    assert [w.split(" at ")[0] for w in edge_warnings("nftsmc", nftsmc, point)] == ["nftsmc.l2"]
+    assert edge_warnings("nftsmc", nftsmc, default_point("nftsmc")) == []
+
+
+def test_a_log_range_whose_optimum_sits_at_an_edge_is_widened_ten_times_beyond_it():
+    pid = search_space("pid")
+    grown = widened(pid, {"kp": 0.0101, "ki": 1.0, "kd": 99.0})
+    assert (grown["kp"].low, grown["kp"].high) == (pytest.approx(0.001), 100.0)
+    assert (grown["kd"].low, grown["kd"].high) == (0.01, pytest.approx(1000.0))
+    assert grown["ki"] == pid["ki"]
+    assert widened(pid, default_point("pid")) is None
+    # a linear range (a shape parameter bounded by the law's validity) is not widened
+    nftsmc = search_space("nftsmc")
+    assert widened(nftsmc, {**default_point("nftsmc"), "l2": 1.295}) is None
+
+
+@pytest.mark.parametrize("name", TUNABLE)
+def test_the_budget_is_proportional_to_the_dimension_of_the_space(name):
+    assert budget(name, 12) == 12 * len(search_space(name))
+    assert budget(name, 1) == len(search_space(name))
 
 
 # --- objective -------------------------------------------------------------------------------
@@ -174,12 +198,14 @@ def test_batched_objective_equals_the_per_episode_objective():
 
 
 def test_trial_0_is_the_default_and_the_same_seed_gives_the_same_study():
-    first, sets = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), trials=5)
-    again, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), trials=5)
-    other, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), trials=5, seed=1)
+    first, sets = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage())
+    again, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage())
+    other, _ = run_study(["pid", "ctc"], optuna.storages.InMemoryStorage(), seed=1)
+    first, again, other = ({c: stage.study for c, stage in run.items()}
+                           for run in (first, again, other))
     for controller in ("pid", "ctc"):
         trials = completed(first[controller])
-        assert len(trials) == 5
+        assert len(trials) >= budget(controller, 1)  # more if a range was widened
         assert trials[0].params == default_point(controller)
         (default,), _ = score_candidates([(controller, {})], sets.train, sets.nominal)
         assert trials[0].value == default.objective
@@ -190,14 +216,62 @@ def test_trial_0_is_the_default_and_the_same_seed_gives_the_same_study():
             t.params for t in completed(other[controller])[1:]]
 
 
+def test_a_study_whose_best_trial_sits_at_an_edge_continues_in_a_widened_study():
+    storage = optuna.storages.InMemoryStorage()
+    sets = tiny_sets()
+    stage = open_study("pid", storage, sets, prefix="w", multi_objective=False,
+                       trials_per_dimension=1)
+    # the first stage's budget spent by hand: the best trial at the upper edge of kp
+    space = search_space("pid")
+    for kp, objective in ((1.0, 0.02), (99.9, 0.01), (0.5, 0.03)):
+        stage.study.add_trial(optuna.trial.create_trial(
+            params={"kp": kp, "ki": 1.0, "kd": 1.0}, distributions=distributions(space),
+            value=objective, user_attrs={"objective": objective, "nominal_error": 0.0}))
+    stages = {"pid": stage}
+    log = optimize(stages, sets, seed=0, storage=storage, batch_trials=2,
+                   trials_per_dimension=1)
+    final = stages["pid"]
+    assert final.widening >= 1 and "-widened-1-" in log.widenings["pid"][0]["study"]
+    assert final.space["kp"].high == pytest.approx(1000.0) and final.space["ki"] == space["ki"]
+    copied = completed(final.study)
+    assert [t.params["kp"] for t in copied[:3]] == [1.0, 99.9, 0.5]  # the history kept
+    assert len(copied) >= 3 + 1  # a third of the first budget (3 trials) more, rounded up
+    assert all(t.distributions["kp"].high == final.space["kp"].high for t in copied)
+
+
 def test_selection_and_report_on_a_tiny_study(tmp_path):
-    studies, sets = run_study(["pid"], optuna.storages.InMemoryStorage(), trials=4)
-    selection = select(studies, sets)["pid"]
+    stages, sets = run_study(["pid"], optuna.storages.InMemoryStorage())
+    selection = select(stages, sets)["pid"]
     assert selection.validation_objective <= selection.default_validation_objective
-    tables = publication_tables({"pid": selection}, sets)
-    assert [t.costs.shape for t in tables] == [(2, 2), (2, 2), (1, 2)]
+    tables = publication_tables({0: {"pid": selection}}, sets)
+    assert [t.title.split(" (")[0] for t in tables] == [
+        "Test set A, noise-free", "Test set A, encoder noise", "Test set B, noise-free",
+        "Test set B, encoder noise", "Paper scenario"]
+    assert [t.costs.shape for t in tables] == [(2, 2)] * 4 + [(1, 2)]
     text = table_markdown(tables[0])
     assert "| PID | default |" in text and "| PID | tuned |" in text
+
+
+def test_test_sets_are_fixed_and_disjoint_from_every_training_and_validation_set():
+    ideal, robust = tiny_sets(), tiny_sets(conditions="real-joints")
+    for name in ("A", "B"):
+        assert ideal.seeds[f"test {name}"] == TEST_SET_SEEDS[name]
+        assert [s.to_dict() for s, _ in ideal.tests[name]] == [
+            s.to_dict() for s, _ in robust.tests[name]]
+    drawn = [v for seed in range(100) for k, v in set_seeds(seed).items() if "test" not in k]
+    assert not set(TEST_SET_SEEDS.values()) & set(drawn)
+
+
+def test_real_joint_conditions_reach_the_training_validation_and_nominal_episodes():
+    sets = tiny_sets(train=4, conditions="real-joints")
+    low, high = REAL_JOINTS["actuator_time_constant"]
+    for scenario, _ in sets.train + sets.validation + ((sets.nominal, 0),):
+        assert all(low <= tau <= high for tau in scenario.actuator.time_constant)
+        assert scenario.encoder_resolution == REAL_JOINTS["encoder_resolution"]
+        assert scenario.sensor_noise == ENCODER_NOISE
+        assert scenario.velocity_filter_hz == REAL_JOINTS["velocity_filter_hz"]
+    assert not sets.nominal.sensor_faults
+    assert all(scenario.sensor_noise == SensorNoise() for scenario, _ in sets.tests["A"])
 
 
 def test_a_resumed_study_refuses_another_training_set():
@@ -207,41 +281,43 @@ def test_a_resumed_study_refuses_another_training_set():
         open_study("pid", storage, tiny_sets(3), prefix="t", multi_objective=False)
 
 
-def _puma_tune(journal: Path, trials: int, worker: int) -> subprocess.Popen:
+def _puma_tune(journal: Path, per_dimension: int, worker: int) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "evaluate.cli.puma_tune", "--controllers", "pid", "--trials",
-         str(trials), "--train-episodes", "2", "--duration", str(DURATION), "--batch-trials",
-         "2", "--storage", str(journal), "--worker", str(worker), "--trials-only", "--quiet"],
+        [sys.executable, "-m", "evaluate.cli.puma_tune", "--controllers", "pid",
+         "--trials-per-dimension", str(per_dimension), "--seeds", "0", "--train-episodes", "2",
+         "--duration", str(DURATION), "--batch-trials", "2", "--storage", str(journal),
+         "--worker", str(worker), "--trials-only", "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.mark.slow  # five puma-tune processes, one after another: about 14 s
 def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path):
     journal = tmp_path / "studies.journal"
-    # One after the other, each process continues the study the other left (2, then 4 trials);
-    # then both at once, to 8: the budget holds. Who runs the trials of the concurrent part is
-    # up to the scheduler (one may do them all), so the workers are checked on the first part.
-    for budget, worker in ((2, 1), (4, 0)):
-        alone = _puma_tune(journal, budget, worker)
+    # PID's space has 3 dimensions. One after the other, each process continues the first
+    # stage the other left (3, then 6 trials); then both at once, to 12: the budget holds. Who
+    # runs the trials of the concurrent part is up to the scheduler (one may do them all), so
+    # the workers are checked on the first part. (A widened stage is another study.)
+    for per_dimension, worker in ((1, 1), (2, 0)):
+        alone = _puma_tune(journal, per_dimension, worker)
         _, err = alone.communicate(timeout=120)
         assert alone.returncode == 0, err
-    workers = [_puma_tune(journal, 8, worker) for worker in (0, 1)]
+    workers = [_puma_tune(journal, 4, worker) for worker in (0, 1)]
     for process in workers:
         _, err = process.communicate(timeout=120)
         assert process.returncode == 0, err
-    study = optuna.load_study(study_name="tuned-pid", storage=open_storage(journal))
+    study = optuna.load_study(study_name="tuned-s0-pid", storage=open_storage(journal))
     trials = completed(study)
-    assert 8 <= len(trials) <= 8 + 2  # each stops at the budget; a last round may overlap
-    assert [t.user_attrs["worker"] for t in trials[:4]] == [1, 1, 0, 0]
+    assert 12 <= len(trials) <= 12 + 2  # each stops at the budget; a last round may overlap
+    assert [t.user_attrs["worker"] for t in trials[:6]] == [1, 1, 1, 0, 0, 0]
     assert sum(t.params == default_point("pid") for t in trials) >= 1
     before = {t.number: t.params for t in trials}
 
-    resumed = _puma_tune(journal, len(trials) + 4, 0)
+    resumed = _puma_tune(journal, 6, 0)
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err
-    after = completed(optuna.load_study(study_name="tuned-pid",
-                                               storage=open_storage(journal)))
-    assert len(after) == len(trials) + 4
+    after = completed(optuna.load_study(study_name="tuned-s0-pid",
+                                        storage=open_storage(journal)))
+    assert len(after) == 18
     assert {t.number: t.params for t in after if t.number in before} == before
     assert min(t.number for t in after if t.number not in before) == len(trials)
 
@@ -252,7 +328,7 @@ def test_two_processes_share_one_journal_and_a_resumed_study_continues(tmp_path)
 def test_gain_files_load_and_set_overrides(tmp_path, capsys):
     assert {"tuned", "tuned-noisy"} <= set(available_gain_sets())
     shipped = load_gain_set("tuned")
-    assert {"seed", "budget", "objective", "search_space", "scenario_sets",
+    assert {"seed", "conditions", "budget", "objective", "search_space", "scenario_sets",
             "package_version"} <= set(
         shipped.metadata["study"])
     for name, gains in shipped.controllers.items():
@@ -303,7 +379,7 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
         "    law = staticmethod(pd_law)\n")
     result = subprocess.run(
         [sys.executable, "-m", "evaluate.cli.puma_tune", "--import", str(plugin), "--controllers",
-         "my_pd", "--trials", "3", "--train-episodes", "2", "--validation-episodes", "2",
+         "my_pd", "--trials-per-dimension", "1", "--seeds", "0", "--train-episodes", "2", "--validation-episodes", "2",
          "--test-episodes", "2", "--duration", str(DURATION), "--out", str(tmp_path / "out"),
          "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr

@@ -9,6 +9,8 @@ in one batched run (:func:`evaluate.studies.tuning.objective.score_candidates`).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 from collections.abc import Mapping
@@ -82,8 +84,9 @@ class Stage:
     ----------
     controller : str
     study : optuna.Study
-        Named ``"<prefix>-<controller>"`` for the first stage, ``"...-widened-<k>"`` after
-        ``k`` widenings; a widened study holds copies of every trial of the one before.
+        Named ``"<prefix>-<controller>"`` for the first stage, ``"...-widened-<k>-<ranges>"``
+        after ``k`` widenings (``ranges``: a digest of the widened space); a widened study
+        holds copies of every trial of the one before.
     space : dict of str to Tunable
         The ranges of this stage (the declared space, widened ``widening`` times).
     trials : int
@@ -152,8 +155,11 @@ def _widen(stage: Stage, storage: Any, sets: ScenarioSets, multi_objective: bool
     if space is None or stage.widening >= MAX_WIDENINGS:
         return None
     base = stage.study.study_name.split("-widened-")[0]
-    study = _create(f"{base}-widened-{stage.widening + 1}", storage, sets, multi_objective,
-                    space)
+    # the ranges in the name: a rerun with a larger budget may widen other ranges
+    ranges = hashlib.sha256(json.dumps({k: asdict(t) for k, t in space.items()},
+                                       sort_keys=True).encode()).hexdigest()[:8]
+    study = _create(f"{base}-widened-{stage.widening + 1}-{ranges}", storage, sets,
+                    multi_objective, space)
     copied = [t for t in stage.study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
     if not study.trials:
         dists = distributions(space)
