@@ -11,6 +11,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -32,6 +33,8 @@ from puma_env.faults import BiasFault, LossOfEffectiveness
 from puma_env.payload import PayloadSchedule
 from puma_env.scenario import PlantLimits
 from puma_env.vector_env import PumaFaultyVectorEnv
+
+ROOT = Path(__file__).resolve().parent.parent
 
 RL_MISSING = "the rl extra is not installed (pip install -e '.[rl]')"
 
@@ -512,6 +515,20 @@ def test_models_whose_metadata_asks_for_it_are_registered(tmp_path, monkeypatch)
     write_metadata(tmp_path / "bad" / "c.zip", old_spec(), register_as="no-dict")
     with pytest.raises(ValueError, match="register_as must be"):
         register_models(tmp_path / "bad")
+
+
+def test_a_residual_keeps_the_base_gains_it_was_trained_with(tmp_path):
+    """The metadata's recorded base gains, not today's values of the set it names: a set such
+    as "tuned" may be retuned after the model was trained."""
+    shipped = ROOT / "agents" / "models" / "rl-ppo-pid_smc.json"
+    metadata = json.loads(shipped.read_text())
+    trained = {k: [2.0 * x for x in v] for k, v in metadata["base_gains_values"].items()}
+    shutil.copyfile(shipped.with_suffix(".actor.npz"), tmp_path / "m.actor.npz")
+    (tmp_path / "m.json").write_text(json.dumps({**metadata, "base_gains_values": trained,
+                                                 "register_as": None}))
+    base = LearnedPolicy(model_path=tmp_path / "m.zip").chain.base
+    assert {k: list(getattr(base.gains, k)) for k in trained} == trained
+    assert base.gains != agents.registry.make("pid_smc", gains="tuned").gains
 
 
 # --- the shipped model ------------------------------------------------------------------------

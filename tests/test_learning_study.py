@@ -44,7 +44,26 @@ def synthetic():
             for c in configs}
     rows["ctc:default"] = {"score": math.sqrt(2.0), "lost": 0,
                            "families": {"a": 1.0, "b": 2.0}}
-    return results, {"suite": "ftc-v1", "checksum": "x", "rows": rows}
+    references = {"ppo-ctc": {"key": "ctc:default", "controller": "ctc", "gains": "default",
+                              "policy_kwargs": {}}}
+    return results, {"suite": "ftc-v1", "checksum": "x", "rows": rows,
+                     "references": references}
+
+
+def test_a_residual_is_compared_with_the_base_gains_it_trained_with(tmp_path):
+    """A named gain set may be retuned after training: the reference is the recorded base."""
+    config = TrainingConfig(algo="ppo", base="pid_smc", base_gains="tuned", seed=0)
+    run = run_directory(tmp_path, config)
+    run.mkdir(parents=True)
+    values = {"kp": [1.0, 2.0, 3.0]}
+    (run / "selected.json").write_text('{"base_gains_values": {"kp": [1.0, 2.0, 3.0]}}')
+    assert learning.trained_base_gains(tmp_path, config) == values
+    row = learning.reference_of(config, values)
+    assert (row.controller, row.gains, row.policy_kwargs) == (
+        "pid_smc", "tuned (as trained)", values)
+    assert learning.reference_of(config).policy_kwargs == {"gains": "tuned"}
+    direct = TrainingConfig(algo="ppo", base=None, base_gains=None, seed=0)
+    assert learning.trained_base_gains(tmp_path, direct) is None
 
 
 def test_the_analysis_over_seeds(synthetic):

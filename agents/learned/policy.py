@@ -96,7 +96,7 @@ class LearnedPolicy(BatchedPolicy):
                                               algo=self.spec.algo)
         # the base's gains as trained (a shipped set such as "tuned" may be retuned since)
         self.chain = AgentChain(self.spec, self.limits, model,
-                                self.metadata.get("base_gains_values"))
+                                base_gains=self.metadata.get("base_gains_values"))
         self.k = self.chain.k
         inputs = (self.agent.input_size if self.backend == "numpy"
                   else self.agent.observation_space.shape[0])

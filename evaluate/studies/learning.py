@@ -66,12 +66,34 @@ def run_study(out: str | os.PathLike[str], *, executor: Executor | None = None,
     return [future.result() for future in futures]
 
 
-def reference_of(config: TrainingConfig) -> leaderboard.Row:
+def reference_of(config: TrainingConfig,
+                 base_gains: Mapping[str, Any] | None = None) -> leaderboard.Row:
     """What a configuration is compared with: its base controller alone (with its gains), or,
-    for a direct agent, the best law (:data:`BEST_LAW`)."""
+    for a direct agent, the best law (:data:`BEST_LAW`).
+
+    ``base_gains`` are the base's gains as the runs trained with them (their models' record,
+    :func:`trained_base_gains`): a named set such as ``tuned`` may have been retuned since, and
+    the reference must be the base the agents corrected.
+    """
+    if config.base and base_gains is not None:
+        return leaderboard.Row(controller=config.base,
+                               gains=f"{config.base_gains or 'default'} (as trained)",
+                               policy_kwargs=dict(base_gains))
     base, gains = (config.base, config.base_gains) if config.base else BEST_LAW
     return leaderboard.Row(controller=base, gains=gains or "default",
                            policy_kwargs={} if gains is None else {"gains": gains})
+
+
+def trained_base_gains(out: str | os.PathLike[str], config: TrainingConfig
+                       ) -> dict[str, Any] | None:
+    """The base gains a finished run of ``config`` trained with (its selected model's
+    metadata), or None for a direct agent, a base without gains or a run without them."""
+    if not config.base or config.base_gains is None:
+        return None
+    metadata = run_directory(out, config) / "selected.json"
+    if not metadata.is_file():
+        return None
+    return json.loads(metadata.read_text(encoding="utf-8")).get("base_gains_values")
 
 
 def _reference_key(row: leaderboard.Row) -> str:
@@ -80,7 +102,9 @@ def _reference_key(row: leaderboard.Row) -> str:
 
 def suite_scores(out: str | os.PathLike[str], results: Sequence[Mapping[str, Any]], *,
                  workers: int = 1, progress: bool = False) -> dict[str, Any]:
-    """Per run, and per base controller alone: the suite's family scores and score.
+    """Per run, and per base controller alone (as the runs trained with it,
+    :func:`reference_of`): the suite's family scores and score, and each configuration's
+    reference (``"references"``).
 
     Scores already in ``out/suite_scores.json`` (keyed by the run's directory, and by the
     base's name and gains) are kept; only the missing ones are run.
@@ -95,9 +119,16 @@ def suite_scores(out: str | os.PathLike[str], results: Sequence[Mapping[str, Any
         key = str(run_directory(Path(""), config))
         model = run_directory(out, config) / "selected.zip"
         rows[key] = leaderboard.Row(LEARNED_CONTROLLER, key, {"model_path": str(model)})
+    trained = {}
+    for result in results:
+        config = TrainingConfig.from_dict(result["config"])
+        trained.setdefault(config.name, trained_base_gains(out, config))
+    references = {}
     for config in configurations():
-        row = reference_of(config)
+        row = reference_of(config, trained.get(config.name))
         rows[_reference_key(row)] = row
+        references[config.name] = {"key": _reference_key(row), "controller": row.controller,
+                                   "gains": row.gains, "policy_kwargs": row.policy_kwargs}
     missing = [key for key in rows if key not in done]
     if missing:
         episodes = suite.episodes()
@@ -115,7 +146,8 @@ def suite_scores(out: str | os.PathLike[str], results: Sequence[Mapping[str, Any
         partial = path.with_name(path.name + ".partial")
         partial.write_text(json.dumps(done, indent=2) + "\n")
         os.replace(partial, path)
-    return {"suite": SUITE, "checksum": suite.checksum(), "rows": done}
+    return {"suite": SUITE, "checksum": suite.checksum(), "rows": done,
+            "references": references}
 
 
 def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> dict[str, Any]:
@@ -133,8 +165,9 @@ def analyse(results: Sequence[Mapping[str, Any]], scores: Mapping[str, Any]) -> 
         keys = [str(run_directory(Path(""), TrainingConfig.from_dict(r["config"])))
                 for r in runs]
         seeds = [rows[k] for k in keys]
-        base = reference_of(config)
-        reference = rows[_reference_key(base)]
+        known = scores["references"][name]
+        base = leaderboard.Row(known["controller"], known["gains"], known["policy_kwargs"])
+        reference = rows[known["key"]]
         if _reference_key(base) not in reference_validation:
             reference_validation[_reference_key(base)] = validation_score(
                 base.controller, base.policy_kwargs,
