@@ -42,9 +42,9 @@ def synthetic():
     rows = {str(run_directory(Path(""), c)): {"score": 1.0 + 0.1 * c.seed, "lost": c.seed,
                                               "families": {"a": 0.5, "b": 3.0}}
             for c in configs}
-    rows["ctc:default"] = {"score": math.sqrt(2.0), "lost": 0,
-                           "families": {"a": 1.0, "b": 2.0}}
-    references = {"ppo-ctc": {"key": "ctc:default", "controller": "ctc", "gains": "default",
+    rows["ctc:default:x"] = {"score": math.sqrt(2.0), "lost": 0,
+                             "families": {"a": 1.0, "b": 2.0}}
+    references = {"ppo-ctc": {"key": "ctc:default:x", "controller": "ctc", "gains": "default",
                               "policy_kwargs": {}}}
     return results, {"suite": "ftc-v1", "checksum": "x", "rows": rows,
                      "references": references}

@@ -14,12 +14,14 @@ from the repository root::
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import tempfile
 from pathlib import Path
 
 from evaluate.cli import puma_eval
+from evaluate.studies import provenance
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -30,6 +32,19 @@ STUDIES = {  # README marker -> (puma-eval arguments, output folder)
 }
 #: Studies kept in docs/results only, linked from the README (too large to show there).
 DOCS_ONLY = {"montecarlo-1000": ["--episodes", "1000"]}
+COMMAND = "python tools/update_readme_results.py"
+
+
+def record_provenance(name: str, destination: Path, block: str | None) -> None:
+    """Record what the study in ``destination`` depends on: every controller of its run (with
+    the defaults), the sampler of a Monte Carlo study, the statistics."""
+    run = json.loads((destination / "record.json").read_text(encoding="utf-8"))
+    components = [provenance.closed_loop(c["name"]) for c in run["controllers"]]
+    components += ["statistics"] + (["sampler"] if run["monte_carlo"] else [])
+    files = [str((destination / f).relative_to(ROOT)) for f in KEPT
+             if (destination / f).is_file()]
+    provenance.record(name, command=COMMAND, components=components, files=files,
+                      blocks=[f"README.md#{block}"] if block else [])
 
 
 def run_study(arguments: list[str], destination: Path) -> str:
@@ -62,8 +77,11 @@ def main() -> None:
         text = block.sub(lambda m: m.group(1) + table + m.group(2), text)
         print(f"wrote {destination.relative_to(ROOT)}")
     readme.write_text(text, encoding="utf-8")
+    for marker, (_, destination) in STUDIES.items():
+        record_provenance(marker, destination, marker)
     for folder, arguments in DOCS_ONLY.items():
         run_study(arguments, RESULTS / folder)
+        record_provenance(folder, RESULTS / folder, None)
         print(f"wrote docs/results/{folder}")
 
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is inst
 from evaluate.reporting.learning import curves_figure, study_markdown  # noqa: E402
 from evaluate.running.executors import open_executor  # noqa: E402
 from evaluate.running.journal import machine  # noqa: E402
-from evaluate.studies import learning  # noqa: E402
+from evaluate.studies import learning, provenance  # noqa: E402
 from evaluate.studies.training import TrainingConfig, run_directory  # noqa: E402
 
 RUNS = ROOT / "docs" / "results" / "rl" / "runs"
@@ -105,6 +105,18 @@ def main(argv: list[str]) -> int:
     if count != 1:
         raise SystemExit(f"{DOC} has no <!-- rl-study:begin --> ... :end --> block")
     DOC.write_text(new)
+    shipped = sorted(p.stem for p in MODELS.glob("*.json")
+                     if json.loads(p.read_text()).get("register_as"))
+    bases = {provenance.closed_loop(c["config"]["base"]) if c["config"]["base"]
+             else provenance.closed_loop(*learning.BEST_LAW) for c in analysis.values()}
+    provenance.record(
+        "rl-study", command="python tools/update_rl_study.py --finished-only",
+        components=[*bases, *(provenance.closed_loop(json.loads(
+            (MODELS / f"{m}.json").read_text())["register_as"]["name"]) for m in shipped),
+                    f"suite:{learning.SUITE}", "statistics", "sampler"],
+        files=[str(p.relative_to(ROOT)) for p in (KEPT, FIGURE)]
+        + [f"agents/models/{m}{ext}" for m in shipped for ext in (".json", ".actor.npz")],
+        blocks=["docs/rl.md#rl-study"])
     print(f"wrote {DOC.relative_to(ROOT)}, {KEPT.relative_to(ROOT)}, {FIGURE.relative_to(ROOT)}")
     return 0
 

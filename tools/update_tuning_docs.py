@@ -1,37 +1,56 @@
-"""Copy the reports of the shipped tuning studies into docs/tuning.md, their test tables and
-the Pareto figure into the README, and their gain files into agents/gains (run after the
-three ``puma-tune`` commands of docs/tuning.md).
+"""Copy the reports of the shipped tuning studies into docs/tuning.md, their first test tables
+and verdicts and the Pareto figure into the README, and their gain files into agents/gains;
+record their provenance (run after the four ``puma-tune`` commands of docs/tuning.md).
 
 Usage::
 
-    python tools/update_tuning_docs.py runs/tuned runs/noisy runs/pareto
+    python tools/update_tuning_docs.py runs/tuned runs/noisy runs/robust runs/pareto
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is installed
+
+from evaluate.studies import provenance  # noqa: E402
+
 DOC = ROOT / "docs" / "tuning.md"
 README = ROOT / "README.md"
 FIGURES = ROOT / "docs" / "figures"
-STUDIES = ("clean", "noisy", "pareto")
-#: The README's tables: (study, title of a report's test table, the README's caption).
+#: The shipped studies, in the order of the arguments, and the command of each.
+STUDIES = {
+    "clean": "puma-tune --out runs/tuned",
+    "noisy": "puma-tune --conditions encoder-noise --out runs/noisy",
+    "robust": "puma-tune --conditions real-joints --out runs/robust",
+    "pareto": "puma-tune --multi-objective --seeds 0 --out runs/pareto",
+}
+#: The README's tables: (study, title of a report's table, the README's caption).
 README_TABLES = (
-    ("clean", "Test set, noise-free", "Gains tuned noise-free, test set noise-free"),
-    ("clean", "Test set, encoder noise", "Gains tuned noise-free, test set with encoder noise"),
-    ("noisy", "Test set, encoder noise", "Gains tuned with encoder noise, test set with encoder "
-                                         "noise"),
+    ("clean", "Test set A, noise-free", "Gains tuned noise-free, test set A noise-free"),
+    ("clean", "Test set A, encoder noise", "Gains tuned noise-free, test set A with encoder "
+                                           "noise"),
+    ("noisy", "Test set A, encoder noise", "Gains tuned with encoder noise, test set A with "
+                                           "encoder noise"),
+    ("robust", "Test set A, encoder noise", "Gains tuned for real joints, test set A with "
+                                            "encoder noise"),
 )
+COMMAND = "python tools/update_tuning_docs.py " + " ".join(
+    command.rsplit(" ", 1)[1] for command in STUDIES.values())
 
 
 def _replace_block(text: str, name: str, content: str) -> str:
     block = f"<!-- {name}:begin -->\n{content.strip()}\n<!-- {name}:end -->"
-    return re.sub(rf"<!-- {name}:begin -->.*?<!-- {name}:end -->", lambda _: block, text,
-                  flags=re.DOTALL)
+    new, count = re.subn(rf"<!-- {name}:begin -->.*?<!-- {name}:end -->", lambda _: block,
+                         text, flags=re.DOTALL)
+    if count != 1:
+        raise SystemExit(f"no <!-- {name}:begin --> ... :end --> block to replace")
+    return new
 
 
 def _test_table(report: str, title: str) -> str:
@@ -42,12 +61,21 @@ def _test_table(report: str, title: str) -> str:
     return found.group(0)
 
 
+def _verdicts(report: str) -> str:
+    """The verdicts section of a report (noise-free and encoder noise)."""
+    found = re.search(r"\*\*Verdicts between tuned controllers\.\*\*.*?(?=\n\*\*|\n!\[|\Z)",
+                      report, re.DOTALL)
+    if found is None:
+        raise ValueError("no verdicts in the report")
+    return found.group(0).strip() + "\n"
+
+
 def main(argv: list[str]) -> int:
     if len(argv) != len(STUDIES):
         print(__doc__, file=sys.stderr)
         return 2
     text = DOC.read_text(encoding="utf-8")
-    reports = {}
+    reports, gain_files = {}, {}
     for study, out in zip(STUDIES, map(Path, argv)):
         report = (out / "report.md").read_text(encoding="utf-8")
         figure = out / "pareto.png"
@@ -55,17 +83,33 @@ def main(argv: list[str]) -> int:
             FIGURES.mkdir(exist_ok=True)
             shutil.copyfile(figure, FIGURES / "tuning_pareto.png")
             report = report.replace("](pareto.png)", "](figures/tuning_pareto.png)")
-        for gains in out.glob("tuned*.json"):
-            if study != "pareto":
-                shutil.copyfile(gains, ROOT / "agents" / "gains" / gains.name)
+        name = json.loads((out / "record.json").read_text(encoding="utf-8"))["study_name"]
+        if study != "pareto":  # the Pareto study's gains are a figure, not a shipped set
+            shutil.copyfile(out / f"{name}.json", ROOT / "agents" / "gains" / f"{name}.json")
+            gain_files[study] = f"agents/gains/{name}.json"
         reports[study] = report
         text = _replace_block(text, f"study-{study}", report)
     DOC.write_text(text, encoding="utf-8")
     tables = "\n".join(_test_table(reports[study], title).replace(
         f"**{title}", f"**{caption}", 1).replace(".** Summed", ":** summed", 1)
         for study, title, caption in README_TABLES)
-    README.write_text(_replace_block(README.read_text(encoding="utf-8"), "tuning", tables),
+    readme = _replace_block(README.read_text(encoding="utf-8"), "tuning", tables)
+    README.write_text(_replace_block(readme, "tuning-verdicts", _verdicts(reports["clean"])),
                       encoding="utf-8")
+    controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+    components = ["tuning", "sampler", "statistics",
+                  *(provenance.closed_loop(c) for c in controllers)]
+    for study in STUDIES:
+        files = [gain_files[study]] if study in gain_files else []
+        if study == "pareto":
+            files.append("docs/figures/tuning_pareto.png")
+        blocks = [f"docs/tuning.md#study-{study}"]
+        if study == "clean":
+            blocks += ["README.md#tuning", "README.md#tuning-verdicts"]
+        provenance.record(f"tuning-{study}", command=f"{STUDIES[study]}; then {COMMAND}",
+                          components=components, files=files, blocks=blocks)
+    print(f"wrote {DOC.relative_to(ROOT)}, README.md, agents/gains and "
+          f"{provenance.MANIFEST.relative_to(ROOT)}")
     return 0
 
 

@@ -10,6 +10,7 @@ never scored again (``suite_scores.json`` beside the runs).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -19,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from agents import registry
 from evaluate.running.dispatch import run_tasks
 from evaluate.scoring.bootstrap import bootstrap_ci, interquartile_mean
 from evaluate.scoring.seeds import improvement_probability, iqm_interval
@@ -97,7 +99,11 @@ def trained_base_gains(out: str | os.PathLike[str], config: TrainingConfig
 
 
 def _reference_key(row: leaderboard.Row) -> str:
-    return f"{row.controller}:{row.gains}"
+    """The cache key of a reference: its name, gains and a digest of its gains' values (a
+    named set retuned since must not find the scores of its old values)."""
+    values = registry.make(row.controller, **row.policy_kwargs).gains.to_dict()
+    text = json.dumps(values, sort_keys=True)
+    return f"{row.controller}:{row.gains}:{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
 def suite_scores(out: str | os.PathLike[str], results: Sequence[Mapping[str, Any]], *,

@@ -12,7 +12,7 @@ from. A component's digest is a fingerprint of its behaviour, not of its source 
     The controller, with a gain set's gains, run by the batched judge on the probe episodes
     (:func:`probe_episodes`: one episode of every family of the suite ``ftc-v1``, its times
     compressed five-fold, so that every fault, sensor fault, payload change, drive lag and
-    delay acts within two seconds). The digest covers the law, the gains, the step kernels,
+    delay acts within two seconds, and one with every actuator and sensor fault kind). The digest covers the law, the gains, the step kernels,
     the sensor chain and the online metrics.
 ``sampler``
     The randomized scenarios (:func:`puma_env.scenarios.randomized`, with and without the
@@ -28,10 +28,16 @@ from. A component's digest is a fingerprint of its behaviour, not of its source 
 ``file:<path>``
     A file's SHA-256 (a learned model's actor, a gain file), relative to the repository.
 
-A digest is the SHA-256 of the canonical JSON of the numbers, each rounded to 10 significant
-digits, so that a refactoring that keeps the numbers (to about 1e-10) keeps the digests, while
-a change of a law, a kernel or the sampler moves them. A change the probes do not reach goes
-unnoticed: they are built to reach every branch of the plant and of the laws.
+A component's record is the SHA-256 digest of the structure of its fingerprint (statuses,
+counts, names: everything but the floating-point numbers) and, for the behavioural components
+(closed loops, statistics, tuning), the numbers themselves, compared with a relative tolerance
+of :data:`RTOL`: the encoder quantization of the probes turns a change of 1e-13 in a gain into
+changes of up to 1e-10 in a metric, and numpy's vectorized sines differ in their last bits
+between processors, so an exact hash of the numbers would fail on a refactoring that keeps
+them, or on another machine. A change of a law, a gain, a kernel or the sampler that moves a
+number by more than 1e-7 is caught. The sampler's scenarios, a suite and a file are hashed
+exactly. A change the probes do not reach goes unnoticed: they are built to reach every
+branch of the plant and of the laws.
 """
 
 from __future__ import annotations
@@ -49,16 +55,19 @@ import numpy as np
 
 from puma_env.scenario import Scenario
 
-__all__ = ["MANIFEST", "ROOT", "block_text", "check", "component_digest", "probe_episodes",
-           "record"]
+__all__ = ["MANIFEST", "RTOL", "ROOT", "block_text", "check", "closed_loop",
+           "component_records", "digest", "matches", "probe_episodes", "record", "rerender"]
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The manifest of the shipped results.
 MANIFEST = ROOT / "docs" / "results" / "provenance.json"
 #: Probe episodes run this fraction of their family's times (onsets, ends, payload times).
 PROBE_TIME_SCALE = 0.2
-#: Significant digits kept of every number before hashing.
-DIGITS = 10
+#: Significant digits kept of every number of an exactly hashed component, and of the numbers
+#: recorded in the manifest.
+DIGITS = 12
+#: Relative tolerance on the numbers of a behavioural component.
+RTOL = 1e-7
 #: Seed of the sampler's probe draws and of the statistics' fixed sample.
 PROBE_SEED = 20261223
 _TIME_KEYS = ("onset", "end", "times", "t_final", "duration")
@@ -104,10 +113,28 @@ def _scale(value: Any) -> Any:
     return PROBE_TIME_SCALE * value
 
 
+#: Every actuator and sensor fault kind in one 2-s probe (``ftc-v1``'s first episodes need not
+#: hold them all): the kinds' laws, onsets and ends.
+EVERY_FAULT_KIND = {
+    "faults": [{"kind": "bias", "joint": 1, "onset": 0.3, "end": None, "magnitude": 120.0},
+               {"kind": "loss_of_effectiveness", "joint": 2, "onset": 0.4, "end": 1.6,
+                "loss": 0.4},
+               {"kind": "incipient", "joint": 3, "onset": 0.5, "end": None, "magnitude": -80.0,
+                "ramp_time": 0.5},
+               {"kind": "lock_in_place", "joint": 1, "onset": 1.0, "end": 1.2}],
+    "sensor_faults": [
+        {"kind": "stuck", "joint": 2, "signal": "q", "onset": 0.6, "end": 0.8},
+        {"kind": "bias", "joint": 3, "signal": "qd", "onset": 0.7, "end": None, "offset": 0.05},
+        {"kind": "drift", "joint": 1, "signal": "q", "onset": 0.9, "end": None, "rate": 0.01},
+        {"kind": "dropout", "joint": 2, "signal": "qd", "onset": 1.1, "end": 1.4,
+         "probability": 0.3, "seed": 5}]}
+
+
 @cache
 def probe_episodes() -> tuple[tuple[Scenario, int], ...]:
     """The first episode of every family of ``ftc-v1``, its times compressed by
-    :data:`PROBE_TIME_SCALE` (10 s become 2 s), with the suite's env seeds."""
+    :data:`PROBE_TIME_SCALE` (10 s become 2 s), with the suite's env seeds; and the first of
+    the ``paper-measured`` family with :data:`EVERY_FAULT_KIND`."""
     from puma_env import suites
 
     suite = suites.load("ftc-v1")
@@ -115,19 +142,30 @@ def probe_episodes() -> tuple[tuple[Scenario, int], ...]:
     for family in suite.families:
         scenario, seed = family.entries[0]
         probes.append((Scenario.from_dict(_compress(scenario)), seed))
+    measured = next(f for f in suite.families if f.name == "paper-measured").entries[0]
+    probes.append((Scenario.from_dict({**_compress(measured[0]), **EVERY_FAULT_KIND}),
+                   measured[1]))
     return tuple(probes)
 
 
-def _closed_loop(controller: str, gains: str | None) -> Any:
+def _closed_loops(components: Sequence[str]) -> dict[str, Any]:
+    """The fingerprints of ``closed-loop:`` components, all run in one batch of the judge."""
     from evaluate.running.episode import EpisodeTask
     from evaluate.running.lockstep import run_batch
 
-    kwargs = {} if gains is None else {"gains": gains}
-    tasks = [EpisodeTask(controller, scenario, seed, episode=i, policy_kwargs=kwargs)
-             for i, (scenario, seed) in enumerate(probe_episodes())]
-    return [{"status": r.status, "end_time": r.end_time, "error": r.error,
-             "metrics": None if r.metrics is None else r.metrics.to_dict()}
-            for r in run_batch(tasks)]
+    probes = probe_episodes()
+    tasks = []
+    for component in components:
+        controller, _, gains = component.partition(":")[2].partition("@")
+        kwargs = {"gains": gains} if gains else {}
+        tasks += [EpisodeTask(controller, scenario, seed, episode=i, policy_kwargs=kwargs)
+                  for i, (scenario, seed) in enumerate(probes)]
+    results = run_batch(tasks)
+    return {component: [
+        {"status": r.status, "end_time": r.end_time, "error": r.error,
+         "metrics": None if r.metrics is None else r.metrics.to_dict()}
+        for r in results[k * len(probes):(k + 1) * len(probes)]]
+        for k, component in enumerate(components)}
 
 
 def _sampler() -> Any:
@@ -192,25 +230,86 @@ def _plain(value: Any) -> Any:
     return value
 
 
-@cache
-def component_digest(component: str) -> str:
-    """The digest of one component (see the module docstring for the names)."""
+def closed_loop(controller: str, gains: str | None = None) -> str:
+    """The component name of a controller with a gain set (``"default"`` or None: its
+    defaults)."""
+    return f"closed-loop:{controller}" + ("" if gains in (None, "default") else f"@{gains}")
+
+
+def _split(value: Any) -> tuple[Any, list[float]]:
+    """The structure of a fingerprint with every float replaced by ``"#"``, and the floats in
+    order."""
+    floats: list[float] = []
+
+    def walk(x: Any) -> Any:
+        if isinstance(x, Mapping):
+            return {str(k): walk(v) for k, v in sorted(x.items())}
+        if isinstance(x, (list, tuple, np.ndarray)):
+            return [walk(v) for v in (x.tolist() if isinstance(x, np.ndarray) else x)]
+        if isinstance(x, (float, np.floating)):
+            floats.append(float(x))
+            return "#"
+        return _canonical(x)
+
+    return walk(value), floats
+
+
+def _fingerprint_record(fingerprint: Any) -> dict[str, Any]:
+    """A behavioural component's record: the digest of its structure and its numbers."""
+    skeleton, floats = _split(_plain(fingerprint))
+    return {"digest": digest(skeleton),
+            "values": [float(f"{x:.{DIGITS - 1}e}") if math.isfinite(x) else str(x)
+                       for x in floats]}
+
+
+_RECORDS: dict[str, Any] = {}
+
+
+def component_records(components: Iterable[str]) -> dict[str, Any]:
+    """The record of every component (see the module docstring for the names), computed once
+    per process; the closed loops in one batched run. A record is a digest (exactly hashed
+    components) or ``{"digest", "values"}`` (behavioural ones)."""
+    components = list(dict.fromkeys(components))
+    loops = [c for c in components if c.startswith("closed-loop:") and c not in _RECORDS]
+    if loops:
+        _RECORDS.update({c: _fingerprint_record(f) for c, f in _closed_loops(loops).items()})
+    for component in components:
+        if component not in _RECORDS:
+            _RECORDS[component] = _component_record(component)
+    return {c: _RECORDS[c] for c in components}
+
+
+def _component_record(component: str) -> Any:
     kind, _, name = component.partition(":")
-    if kind == "closed-loop" and name:
-        controller, _, gains = name.partition("@")
-        return digest(_closed_loop(controller, gains or None))
     if kind == "suite" and name:
         from puma_env import suites
 
         return suites.load(name).checksum()[:16]
     if kind == "file" and name:
         return hashlib.sha256((ROOT / name).read_bytes()).hexdigest()[:16]
-    computed = {"sampler": _sampler, "statistics": _statistics, "tuning": _tuning}
-    if component not in computed:
+    if component == "sampler":
+        return digest(_sampler())
+    behavioural = {"statistics": _statistics, "tuning": _tuning}
+    if component not in behavioural:
         raise ValueError(f"unknown provenance component {component!r}: one of "
                          "closed-loop:<controller>[@<gains>], suite:<name>, file:<path>, "
-                         f"{', '.join(computed)}")
-    return digest(_plain(computed[component]()))
+                         "sampler, statistics, tuning")
+    return _fingerprint_record(behavioural[component]())
+
+
+def matches(recorded: Any, now: Any) -> bool:
+    """Whether a component's record ``now`` matches the ``recorded`` one: the same digest,
+    and the numbers equal within :data:`RTOL`."""
+    if isinstance(recorded, str) or isinstance(now, str):
+        return recorded == now
+    if recorded["digest"] != now["digest"] or len(recorded["values"]) != len(now["values"]):
+        return False
+    a, b = (np.array([float(x) for x in r["values"]]) for r in (recorded, now))
+    return bool(np.allclose(a, b, rtol=RTOL, atol=0.0, equal_nan=True))
+
+
+def _describe(record: Any) -> str:
+    return record if isinstance(record, str) else record["digest"]
 
 
 def block_text(path: Path, marker: str) -> str:
@@ -247,9 +346,29 @@ def record(name: str, *, command: str, components: Sequence[str], files: Sequenc
     manifest = _read_manifest()
     manifest["results"][name] = {
         "command": command,
-        "components": {c: component_digest(c) for c in sorted(set(components))},
+        "components": component_records(sorted(set(components))),
         "outputs": _outputs(files, blocks)}
     manifest["results"] = dict(sorted(manifest["results"].items()))
+    MANIFEST.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+
+def rerender(name: str, *, files: Sequence[str] = (), blocks: Sequence[str] = ()) -> None:
+    """Record new digests of outputs re-rendered from a result that is still current (its
+    components unchanged): a new table layout of the same numbers.
+
+    Raises
+    ------
+    ValueError
+        If the result has no entry, or a component changed (rerun it instead).
+    """
+    manifest = _read_manifest()
+    if name not in manifest["results"]:
+        raise ValueError(f"no provenance entry {name!r}: run its command first")
+    entry = manifest["results"][name]
+    stale = [p for p in check(name, entry) if "was edited" not in p]
+    if stale:
+        raise ValueError("cannot re-render a stale result: " + "; ".join(stale))
+    entry["outputs"].update(_outputs(files, blocks))
     MANIFEST.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
 
@@ -257,10 +376,14 @@ def check(name: str, entry: Mapping[str, Any]) -> list[str]:
     """What no longer matches for the manifest entry ``name``: one line per changed component
     or edited output, naming the command that regenerates it (empty when it is current)."""
     problems = []
+    current = component_records(entry["components"])
     for component, recorded in entry["components"].items():
-        now = component_digest(component)
-        if now != recorded:
-            problems.append(f"{name}: {component} changed (recorded {recorded}, now {now})")
+        now = current[component]
+        if not matches(recorded, now):
+            what = ("its numbers moved" if not isinstance(now, str)
+                    and _describe(recorded) == _describe(now) else
+                    f"recorded {_describe(recorded)}, now {_describe(now)}")
+            problems.append(f"{name}: {component} changed ({what})")
     files = [k for k in entry["outputs"] if "#" not in k]
     blocks = [k for k in entry["outputs"] if "#" in k]
     for output, now in _outputs(files, blocks).items():
