@@ -143,6 +143,21 @@ def test_the_score_is_the_geometric_mean_of_the_family_geometric_means():
         assert scores.ci_low[k] <= scores.score[k] <= scores.ci_high[k]
 
 
+def test_a_row_better_in_most_episodes_than_the_best_scored_one_is_marked_better():
+    """The best row is the best score (a geometric mean); a row that beats it in 60 of 64
+    episodes and loses 4 by a factor 300 scores worse, and the signed-rank test finds it
+    significantly *better* per episode: the mark must say which way."""
+    rng = np.random.default_rng(5)
+    best = rng.lognormal(size=64)
+    challenger = best * np.where(np.arange(64) < 60, 0.7, 300.0)
+    s = leaderboard.score(np.column_stack([best, challenger]), ["a"] * 64)
+    assert s.best == 0 and s.score[1] > s.score[0]
+    versus = s.comparisons[1]
+    assert versus.significant and versus.direction == "better" and versus.mark() == "better*"
+    flipped = leaderboard.score(np.column_stack([best, best * 1.1]), ["a"] * 64).comparisons[1]
+    assert flipped.mark() == "worse*"
+
+
 def test_the_interval_resamples_within_families():
     """With one family varying and the others of one episode, the stratified interval of the
     mean log cost is the plain bootstrap interval of that family's mean, shifted and scaled
