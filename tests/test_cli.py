@@ -23,7 +23,8 @@ from conftest import PD
 
 import agents
 from evaluate.cli import eval_options, puma_eval
-from evaluate.reporting.figures import EXTRA_COLOURS, FIGURE_FILES, colours
+from evaluate.reporting.figures import FIGURE_FILES
+from evaluate.reporting.style import EXTRA_COLOURS, colours
 from evaluate.running.trajectory import Trajectory
 from evaluate.scoring.metrics import METRICS
 from puma_env import jit, scenarios

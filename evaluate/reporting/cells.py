@@ -4,8 +4,9 @@
 that look the same in several formats are written here once: a number to ``digits``
 significant digits (:func:`number`), a cell with its best mark, interval and significance mark
 in a format's :class:`Style` (:func:`cell_text`), the blocks of metrics of the paper's layout
-(:func:`blocks`), the title and the legend of the statistics (:func:`title`, :func:`legend`)
-and the statistics that could not be computed (:func:`not_computed`).
+(:func:`blocks`), the title and the legend of the statistics (:func:`title`, :func:`legend`),
+the statistics that could not be computed (:func:`not_computed`) and a count with its noun
+(:func:`plural`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from evaluate.reporting.summary import Cell, ControllerSummary
 from evaluate.scoring.metrics import METRICS
 
 __all__ = ["CI_DIGITS", "METRICS_PER_BLOCK", "Style", "blocks", "cell_text", "friedman_text",
-           "has_spread", "label", "legend", "n_joints", "not_computed", "number", "title"]
+           "has_spread", "label", "legend", "n_joints", "not_computed", "number", "plural",
+           "title"]
 
 METRICS_PER_BLOCK = 2  # the paper prints IAE/ISE, then IATE/ISV
 CI_DIGITS = 3  # significant digits of a confidence limit
@@ -29,6 +31,17 @@ def label(controller: str) -> str:
     """Display name of a controller: its class's ``label`` (:func:`agents.registry.presentation`),
     or its registry name."""
     return presentation(controller).label
+
+
+def plural(count: int, noun: str) -> str:
+    """``count`` and ``noun``, with an ``s`` unless ``count`` is 1 (for generated text).
+
+    Examples
+    --------
+    >>> plural(1, "batched round"), plural(3, "row")
+    ('1 batched round', '3 rows')
+    """
+    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 def number(x: float, digits: int = 4) -> str:

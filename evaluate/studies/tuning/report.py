@@ -162,7 +162,7 @@ def pareto_figure(studies: Mapping[str, Any]) -> Any:
     each study's other feasible trials faint and its defaults marked (matplotlib, Agg)."""
     from matplotlib.figure import Figure
 
-    from evaluate.reporting.figures import colours
+    from evaluate.reporting.style import colours
 
     palette = colours(list(studies))
     fig = Figure(figsize=(7.5, 5.0), layout="constrained")
