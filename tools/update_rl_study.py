@@ -11,6 +11,7 @@ finished run. Usage, from the repository root::
     python tools/update_rl_study.py --workers 2          # two runs at a time (Dask LocalCluster)
     python tools/update_rl_study.py --finished-only      # score and write the finished runs only
     python tools/update_rl_study.py --finished-only --ship   # and ship the validation-chosen run
+    python tools/update_rl_study.py --figure-only        # redraw the figure from study.json
 
 ``--ship`` copies the run chosen on validation alone (:func:`evaluate.studies.learning.
 shipped_choice`) into ``agents/models/`` as a registered policy (its numpy actor and its
@@ -75,7 +76,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--finished-only", action="store_true")
     parser.add_argument("--ship", action="store_true")
+    parser.add_argument("--figure-only", action="store_true")
     args = parser.parse_args(argv)
+    if args.figure_only:
+        curves_figure(json.loads(KEPT.read_text())["configurations"], FIGURE)
+        print(f"wrote {FIGURE.relative_to(ROOT)} from {KEPT.relative_to(ROOT)}")
+        return 0
     if not args.finished_only:
         kind = "local" if args.workers == 1 else "dask-local"
         with open_executor(kind, None, args.workers, "update_rl_study") as executor:

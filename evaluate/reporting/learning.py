@@ -13,6 +13,9 @@ from typing import Any
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from evaluate.reporting.style import (CLIPPED_LABEL, clipped_handle, figure_legend, mark_clipped,
+                                      robust_limits)
+
 __all__ = ["curves_figure", "study_markdown"]
 
 
@@ -49,36 +52,55 @@ def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
                   path: str | os.PathLike[str]) -> None:
     """Validation score (IQM over seeds, 95 % interval shaded) against simulation steps and
     against wall-clock time, one line per configuration, and each reference controller's own
-    validation score (dashed), as a PNG."""
-    figure = Figure(figsize=(11.0, 4.2), layout="constrained")
+    validation score (dashed), as a PNG.
+
+    The log axis is set by robust limits of the curves' points
+    (:func:`evaluate.reporting.style.robust_limits`), never by a reference line or an interval:
+    a point beyond it is drawn at the edge as a triangle, a reference beyond it is named at the
+    edge with its value.
+    """
+    figure = Figure(figsize=(11.0, 4.4), layout="constrained")
     FigureCanvasAgg(figure)
     by_steps, by_time = figure.subplots(1, 2, sharey=True)
+    axes_keys = ((by_steps, "simulation_steps", 1e-6), (by_time, "wall_time_s", 1.0 / 60.0))
+    for axes in (by_steps, by_time):
+        axes.set_yscale("log")
+    points = {}
     for name, a in analysis.items():
         curve = a["curve"]
-        for axes, key, scale in ((by_steps, "simulation_steps", 1e-6),
-                                 (by_time, "wall_time_s", 1.0 / 60.0)):
+        for axes, key, scale in axes_keys:
             x = [p[key] * scale for p in curve]
             (line,) = axes.plot(x, [p["iqm"] for p in curve], marker="o", markersize=3,
                                 label=f"{name} ({len(a['seeds'])} seeds)")
+            points[axes, name] = (x, [p["iqm"] for p in curve], line.get_color())
             shown = [p for p in curve if p["low"] is not None]
             axes.fill_between([p[key] * scale for p in shown], [p["low"] for p in shown],
                               [p["high"] for p in shown], color=line.get_color(), alpha=0.15,
                               linewidth=0)
+    low, high = robust_limits([p["iqm"] for a in analysis.values() for p in a["curve"]],
+                              log=True)
+    by_steps.set_ylim(low, high)
+    clipped = sum(mark_clipped(axes, x, y, colour) for (axes, _), (x, y, colour)
+                  in points.items())
     references = {(a["reference"]["controller"], a["reference"]["gains"]):
                   a["reference_validation_score"] for a in analysis.values()}
     for (controller, gains), score in references.items():
         for axes in (by_steps, by_time):
             axes.axhline(score, color="0.4", linestyle="--", linewidth=1.0)
-        by_time.annotate(f"{controller} ({gains}) alone", (1.0, score),
-                         xycoords=("axes fraction", "data"), ha="right", va="bottom",
-                         fontsize=7, color="0.3")
+        beyond = "" if low <= score <= high else (
+            f": {score:.3g}, {'above' if score > high else 'below'} the axis")
+        by_time.annotate(f"{controller} ({gains}) alone{beyond}", (1.0, min(max(score, low), high)),
+                         xycoords=("axes fraction", "data"), ha="right",
+                         va="top" if score > high else "bottom", fontsize=7, color="0.3")
     by_steps.set_xlabel("simulation steps (millions)")
     by_time.set_xlabel("wall-clock time of a run (min, median over seeds)")
-    by_steps.set_ylabel("validation score (rad s, geometric mean of episode costs)")
+    by_steps.set_ylabel("validation score: geometric mean of\nthe episode costs (rad s)")
     for axes in (by_steps, by_time):
-        axes.set_yscale("log")
-        axes.grid(True, which="both", alpha=0.3)
-    by_steps.legend(fontsize=7, loc="upper right")
+        axes.grid(True, which="major", alpha=0.3)
+    handles, labels = by_steps.get_legend_handles_labels()
+    if clipped:
+        handles, labels = [*handles, clipped_handle()], [*labels, CLIPPED_LABEL]
+    figure_legend(figure, handles, labels)
     figure.suptitle("Learning curves: IQM over seeds of the held-out validation score, "
                     "95 % bootstrap interval over seeds (lower is better)", fontsize=10)
     figure.savefig(path, dpi=120)

@@ -159,34 +159,57 @@ def report_markdown(record: Mapping[str, Any], selections: Mapping[str, Selectio
 
 def pareto_figure(studies: Mapping[str, Any]) -> Any:
     """Every controller's Pareto front (tracking vs effort) on the same log-log axes, with
-    each study's other feasible trials faint and its defaults marked (matplotlib, Agg)."""
+    each study's other feasible trials faint and its defaults marked (matplotlib, Agg).
+
+    The axes are set by robust limits (:func:`evaluate.reporting.style.robust_limits`: the 2-98 %
+    quantiles of every feasible trial, widened to show every front and default), so a few
+    outlying trials do not crowd the fronts into a corner; those beyond the axes are drawn at
+    the edge as triangles (:func:`evaluate.reporting.style.mark_clipped`). Each controller's
+    defaults have a marker of its own (:func:`evaluate.reporting.style.markers`).
+    """
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    from evaluate.reporting.style import colours
+    from evaluate.reporting.style import (CLIPPED_LABEL, clipped_handle, colours, mark_clipped,
+                                          markers, robust_limits)
 
-    palette = colours(list(studies))
-    fig = Figure(figsize=(7.5, 5.0), layout="constrained")
+    palette, marker = colours(list(studies)), markers(list(studies))
+    fig = Figure(figsize=(7.5, 5.2), layout="constrained")
     ax = fig.add_subplot()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    clouds, shown, handles = {}, ([], []), []
     for controller, study in studies.items():
         trials = completed(study)
         colour = palette[controller]
         feasible = [t for t in trials if is_feasible(t)]
-        ax.scatter([t.user_attrs["objective"] for t in feasible],
-                   [t.user_attrs["effort"] for t in feasible], s=6, alpha=0.25, color=colour,
-                   linewidths=0)
+        clouds[controller] = ([t.user_attrs["objective"] for t in feasible],
+                              [t.user_attrs["effort"] for t in feasible])
+        ax.scatter(*clouds[controller], s=6, alpha=0.25, color=colour, linewidths=0)
         front = pareto_front(trials)
+        default = next(t for t in trials if t.params == default_point(controller))
+        for t in (*front, default):
+            shown[0].append(t.user_attrs["objective"])
+            shown[1].append(t.user_attrs["effort"])
         ax.step([t.user_attrs["objective"] for t in front],
                 [t.user_attrs["effort"] for t in front], where="post", color=colour,
-                marker="o", markersize=3.5, label=f"{label(controller)} ({len(front)})")
-        default = next(t for t in trials if t.params == default_point(controller))
-        ax.scatter([default.user_attrs["objective"]], [default.user_attrs["effort"]],
-                   marker="*", s=110, color=colour, edgecolors="black", linewidths=0.6,
-                   zorder=3)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+                marker="o", markersize=3, linewidth=1.3)
+        ax.plot([default.user_attrs["objective"]], [default.user_attrs["effort"]],
+                marker=marker[controller], markersize=10, color=colour,
+                markeredgecolor="black", markeredgewidth=0.8, linestyle="none", zorder=5)
+        handles.append((Line2D([], [], color=colour, marker=marker[controller], markersize=7,
+                               markeredgecolor="black", markeredgewidth=0.6),
+                        f"{label(controller)} ({len(front)})"))
+    ax.set_xlim(*robust_limits([x for xs, _ in clouds.values() for x in xs], log=True,
+                               keep=shown[0]))
+    ax.set_ylim(*robust_limits([y for _, ys in clouds.values() for y in ys], log=True,
+                               keep=shown[1]))
+    clipped = sum(mark_clipped(ax, xs, ys, palette[c]) for c, (xs, ys) in clouds.items())
+    if clipped:
+        handles.append((clipped_handle(), f"{CLIPPED_LABEL}: {clipped}"))
     ax.set_xlabel("tracking: geometric mean of the penalised summed IAE (rad s)")
-    ax.set_ylabel("effort: geometric mean of the summed torque variation (N m/s)")
-    ax.set_title("Pareto fronts on the training set (star: default gains)")
+    ax.set_ylabel("effort: geometric mean of the summed torque variation\nper second (N m/s)")
+    ax.set_title("Pareto fronts on the training set (large marker: the default gains)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(title="controller (front size)", fontsize=8)
+    ax.legend(*zip(*handles), title="controller (front size)", fontsize=8)
     return fig
