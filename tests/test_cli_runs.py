@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib.util import find_spec
 from pathlib import Path
 
 import pytest
@@ -118,3 +119,38 @@ def test_dask_local_cluster_gives_the_local_table(capsys):
     local = json.loads(capsys.readouterr().out)
     puma_eval.main([*args, "--executor", "dask-local", "--workers", "2"])
     assert json.loads(capsys.readouterr().out) == local
+
+
+@pytest.mark.parametrize("kind", ["dask-local", "dask"])
+def test_a_dask_executor_without_dask_is_a_usage_error_naming_it(capsys, monkeypatch, kind):
+    monkeypatch.setattr("importlib.util.find_spec",
+                        lambda name, *a: None if name == "distributed" else find_spec(name, *a))
+    extra = ["--scheduler", "tcp://x:1"] if kind == "dask" else []
+    err = _usage_error(capsys, *QUICK, "--executor", kind, *extra)
+    assert f'--executor {kind} needs Dask distributed: pip install -e ".[dist]"' in err
+
+
+def test_the_caption_names_the_gain_set_and_its_file(capsys, tmp_path):
+    own = tmp_path / "mine.json"
+    own.write_text(json.dumps({"controllers": {"pid": {}}}))
+    for gains, caption in ((None, "gains default)"),
+                           ("tuned", "gains tuned from agents/gains/tuned.json)"),
+                           (str(own), f"gains {own})")):
+        puma_eval.main([*QUICK, "--controllers", "pid", *(["--gains", gains] if gains else [])])
+        assert caption in capsys.readouterr().out.splitlines()[0]
+    puma_eval.main([*QUICK, "--controllers", "pid", "--set", "pid.kd=7"])
+    assert "gains default --set pid.kd=7)" in capsys.readouterr().out.splitlines()[0]
+
+
+def test_without_numba_one_warning_line_says_how_much_slower(monkeypatch):
+    from io import StringIO
+
+    from puma_env import jit
+
+    monkeypatch.setattr(jit, "NUMBA_AVAILABLE", False)
+    say = StringIO()
+    with puma_eval._compile_notice(say):
+        pass
+    assert say.getvalue().splitlines() == [
+        f"puma-eval: warning: numba is not installed, so the simulator runs as plain numpy, "
+        f"about {puma_eval.NUMPY_SLOWDOWN}x slower (pip install numba)"]

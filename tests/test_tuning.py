@@ -27,7 +27,7 @@ from evaluate.scoring.metrics import EpisodeMetrics
 from evaluate.studies.tuning.objective import (NOMINAL_SETTLE_TIME, ScenarioSets, nominal_error,
                                                scenario_sets, score_candidates)
 from evaluate.studies.tuning.report import table_markdown
-from evaluate.studies.tuning.selection import publication_tables, select
+from evaluate.studies.tuning.selection import ResultTable, publication_tables, select
 from evaluate.studies.tuning.space import default_point, edge_warnings
 from evaluate.studies.tuning.study import (completed, is_feasible, open_storage, open_study,
                                            optimize)
@@ -309,3 +309,11 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
     assert result.returncode == 0, result.stderr
     gain_set = load_gain_set(tmp_path / "out" / "tuned.json")
     assert set(gain_set.gains_for("my_pd")) == {"kp", "kd"}
+
+
+def test_generated_counts_agree_with_their_nouns():
+    table = ResultTable("One row", ("pid",), np.array([[1.0], [2.0], [3.0]]), np.ones((3, 1), bool))
+    assert "Friedman test across the 1 row:" in table_markdown(table)
+    table = ResultTable("Two rows", ("pid", "pid tuned"), np.array([[1.0, 2.0], [2.0, 1.0]]),
+                        np.ones((2, 2), bool))
+    assert "Friedman test across the 2 rows:" in table_markdown(table)

@@ -23,8 +23,8 @@ from puma_env import scenarios
 from puma_env.scenario import Scenario
 
 __all__ = ["DEFAULT_GAINS", "MAX_EPISODES", "add_gain_options", "check_arguments",
-           "controllers", "default_controllers", "gain_kwargs", "gain_rows", "import_plugin",
-           "load_scenario", "split"]
+           "controllers", "default_controllers", "gain_kwargs", "gain_rows", "gain_set_caption",
+           "import_plugin", "load_scenario", "split"]
 
 #: Most episodes of a Monte Carlo study: their results (a few kB each, per controller) are
 #: held in memory for the tables.
@@ -100,6 +100,20 @@ def gain_kwargs(spec: str | None, overrides: Sequence[str], parser: argparse.Arg
         except (TypeError, ValueError) as exc:
             parser.error(f"gains of {name}: {exc}")
     return {name: gains for name, gains in kwargs.items() if gains}, name_of_set, missing
+
+
+def gain_set_caption(spec: str | None, overrides: Sequence[str]) -> str:
+    """The gain set of ``--gains spec`` as a table's caption names it: ``default``, a shipped
+    set with its file (``tuned from agents/gains/tuned.json``) or the JSON file given,
+    then the ``--set`` overrides. A study's own output is a file (``--gains
+    runs/tuned/tuned.json``); the bare name ``tuned`` is the shipped set, whatever a study
+    wrote."""
+    from agents.gain_sets import GAINS_DIR
+
+    name = DEFAULT_GAINS if spec is None else spec
+    if name != DEFAULT_GAINS and Path(name).suffix != ".json" and not Path(name).is_file():
+        name = f"{name} from {GAINS_DIR.parent.name}/{GAINS_DIR.name}/{name}.json"
+    return name + "".join(f" --set {override}" for override in overrides)
 
 
 def gain_rows(args: argparse.Namespace, parser: argparse.ArgumentParser,

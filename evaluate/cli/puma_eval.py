@@ -44,11 +44,13 @@ from evaluate.studies import leaderboard, montecarlo
 from puma_env import jit, scenarios, suites
 from puma_env.scenario import Scenario
 
-__all__ = ["PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser", "main"]
+__all__ = ["NUMPY_SLOWDOWN", "PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser", "main"]
 
 #: The table's formats (``--format``) and the suffix of each one's file in ``--out DIR``.
 TABLE_SUFFIXES = {"markdown": "md", "csv": "csv", "json": "json", "latex": "tex"}
 PROPOSED = "aft2ftsmc"
+#: How many times slower the numpy fallback runs than numba (measured on a fresh clone).
+NUMPY_SLOWDOWN = 13
 #: Named scenarios that are the paper's (its reading and the literal one) for --compare-paper.
 PAPER_SCENARIOS = ("paper", "paper-literal")
 
@@ -141,11 +143,17 @@ def _compare_paper(summaries: Sequence[summary.ControllerSummary], metrics: Sequ
 def _compile_notice(say: TextIO | None) -> Iterator[None]:
     """Within the block, numba's first compilation says so in one line on ``say``, and the
     end of the block how long it took; loading compiled code from numba's cache says nothing.
+    Without numba one warning line says the run is :data:`NUMPY_SLOWDOWN` times slower.
 
     numba signals ``"numba:compile"`` only when it compiles (its event API), so a warm cache
     is detected exactly, at no cost.
     """
-    if say is None or not jit.NUMBA_AVAILABLE:
+    if say is None:
+        yield
+        return
+    if not jit.NUMBA_AVAILABLE:
+        print(f"puma-eval: warning: numba is not installed, so the simulator runs as plain "
+              f"numpy, about {NUMPY_SLOWDOWN:g}x slower (pip install numba)", file=say)
         yield
         return
     from numba.core import event
@@ -309,7 +317,8 @@ def _main(argv: Sequence[str] | None) -> int:
         if not results:
             return status
     summaries = summary.summarize(results, controllers)
-    context = {"scenario": scenario_label, "seed": args.seed, "episodes": len(study)}
+    context = {"scenario": scenario_label, "seed": args.seed, "episodes": len(study),
+               "gains": eval_options.gain_set_caption(args.gains, args.overrides)}
     if interrupted is not None:
         context["interrupted"] = interrupted
 

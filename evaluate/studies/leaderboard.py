@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from evaluate.reporting.cells import label
+from evaluate.reporting.cells import label, plural
 from evaluate.reporting.summary import competition_rank
 from evaluate.running.episode import EpisodeResult, EpisodeTask
 from evaluate.scoring import bootstrap, significance
@@ -297,7 +297,8 @@ def markdown(board: Mapping[str, Any]) -> str:
     friedman_text = (f"p = {friedman['p_value']:.2g}" if friedman["p_value"] is not None
                      else friedman["note"])
     lines += ["", board["scoring"]["definition"], "", STATISTICS_DEFINITION
-              + f" Friedman test across the {len(board['entries'])} rows: {friedman_text}."]
+              + f" Friedman test across the {plural(len(board['entries']), 'row')}: "
+              f"{friedman_text}."]
     return "\n".join(lines) + "\n"
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from agents.registry import gains_class_of
 from evaluate.reporting import summary
-from evaluate.reporting.cells import label
+from evaluate.reporting.cells import label, plural
 from evaluate.scoring import bootstrap, significance
 from evaluate.scoring.cost import geometric_mean
 from evaluate.studies.tuning.selection import (VALIDATION_CANDIDATES, ResultTable, Selection,
@@ -77,7 +77,7 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
                      else friedman.note)
     lines += ["", f"All {episodes} episodes of every row; the interval is a paired BCa bootstrap "
                   "of the mean log cost. Friedman test across the "
-                  f"{n_rows} rows: {friedman_text}; * = significantly worse than the best at "
+                  f"{plural(n_rows, 'row')}: {friedman_text}; * = significantly worse than the best at "
                   f"{alpha:g} (Wilcoxon signed-rank, Holm-corrected)."]
     return "\n".join(lines) + "\n"
 
@@ -130,7 +130,7 @@ def report_markdown(record: Mapping[str, Any], selections: Mapping[str, Selectio
         f"| Tuning noise | q_std = {noise['q_std']:g} rad, qd_std = {noise['qd_std']:g} rad/s |"
         if noise["q_std"] or noise["qd_std"] else "| Tuning noise | none |",
         f"| Optimization | {log['trials']} trials, {log['episodes']} episodes "
-        f"({log['arm_steps']:.3g} arm-steps) in {log['rounds']} batched rounds: "
+        f"({log['arm_steps']:.3g} arm-steps) in {plural(log['rounds'], 'batched round')}: "
         f"{timing['optimization']:.0f} s, {log['arm_steps'] / timing['optimization']:.3g} "
         "arm-steps/s |",
         f"| Validation, test | {timing['validation']:.0f} s, {timing['test']:.0f} s |",
