@@ -1,4 +1,6 @@
-"""The figures: legends inside the canvas in even rows, Fig. 8's intervals on a log axis."""
+"""The figures: what a reader would notice and a machine can measure (legends and text inside
+the canvas, the reference beneath the controllers, symmetric log errors, saturation lines, no bars
+on log axes, N in the titles, robust limits of the study figures)."""
 
 from __future__ import annotations
 
@@ -8,9 +10,10 @@ import numpy as np
 import pytest
 from conftest import PD, SHORT, Unstable
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.container import BarContainer
+from matplotlib.container import ErrorbarContainer
 
 from evaluate.reporting import figures
+from evaluate.reporting.learning import curves_figure
 from evaluate.reporting.summary import summarize
 from evaluate.running.episode import EpisodeResult, run_episode
 from evaluate.scoring.metrics import EpisodeMetrics
@@ -62,12 +65,15 @@ def skewed_study():
     return results, summarize(results, list(values)), values
 
 
-def _error_bars(ax) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(low, high) ends of every bar container's error bars."""
+def _error_bars(ax) -> list[tuple[float, float] | None]:
+    """(low, high) of every dot's error bar, None for a dot without one, in drawing order."""
     ends = []
-    for container in (c for c in ax.containers if isinstance(c, BarContainer)):
-        segments = container.errorbar.lines[2][0].get_segments()
-        ends.append((np.array([s[0][1] for s in segments]), np.array([s[1][1] for s in segments])))
+    for container in (c for c in ax.containers if isinstance(c, ErrorbarContainer)):
+        if not container.has_yerr:
+            ends.append(None)
+            continue
+        (segment,) = container.lines[2][0].get_segments()
+        ends.append((segment[0][1], segment[1][1]))
     return ends
 
 
@@ -78,27 +84,50 @@ def test_monte_carlo_error_bars_are_the_tables_intervals_and_stay_on_the_log_axi
     ax = fig.axes[0]
     assert ax.get_yscale() == "log"
     ends = _error_bars(ax)
-    assert len(ends) == len(values)
-    for (low, high), s in zip(ends, summaries):
-        np.testing.assert_allclose(low, [c.ci_low for c in s.cells["iae"]])
-        np.testing.assert_allclose(high, [c.ci_high for c in s.cells["iae"]])
-        assert np.all(low > 0.0)
-    assert "95 % bootstrap interval of the mean" in fig._suptitle.get_text()
+    expected = [(c.ci_low, c.ci_high) for s in summaries for c in s.cells["iae"]]
+    assert len(ends) == len(expected) == 3 * len(values)
+    np.testing.assert_allclose(ends, expected)
+    assert all(low > 0.0 for low, _ in ends)
+    assert "95 % bootstrap interval" in fig._suptitle.get_text()
 
 
-def test_a_bar_without_an_interval_or_of_a_single_episode_has_no_error_bar(skewed_study):
+def test_a_dot_without_an_interval_or_of_a_single_episode_has_no_error_bar(skewed_study):
     results, _, _ = skewed_study
     diverged = [EpisodeResult("sac", i, "diverged" if i else "ok", r.metrics, 1.0)
                 for i, r in enumerate(results[:3])]  # one completed episode: no interval
     summaries = summarize([*results, *diverged], ["ctc", "pid", "sac"])
     assert summaries[2].cells["iae"][0].ci_low is None
-    bars = [c for c in figures.indices_figure(summaries, ("iae",)).axes[0].containers
-            if isinstance(c, BarContainer)]
-    assert [container.errorbar is None for container in bars] == [False, False, True]
+    ends = _error_bars(figures.indices_figure(summaries, ("iae",)).axes[0])
+    assert [end is None for end in ends] == [False] * 6 + [True] * 3
     single = summarize(results[:1] + results[3:4], ["ctc", "pid"])
-    bars = [c for c in figures.indices_figure(single, ("iae",)).axes[0].containers
-            if isinstance(c, BarContainer)]
-    assert len(bars) == 2 and all(container.errorbar is None for container in bars)
+    assert _error_bars(figures.indices_figure(single, ("iae",)).axes[0]) == [None] * 6
+
+
+@pytest.mark.parametrize("study", ["one episode", "monte carlo"])
+def test_fig8_has_no_bars_logs_the_tracking_indices_and_gives_n(skewed_study, study):
+    results, summaries, _ = skewed_study
+    if study == "one episode":
+        summaries = summarize(results[:1] + results[3:4], ["ctc", "pid"])
+    fig = figures.indices_figure(summaries, ("iae", "ise", "isv"))
+    assert not [p for ax in fig.axes for p in ax.patches]  # no bar, on any axis
+    assert [ax.get_yscale() for ax in fig.axes[:3]] == ["log", "log", "linear"]
+    title = fig._suptitle.get_text()
+    assert ("N = 3 episodes" in title) if study == "monte carlo" else ("one episode" in title)
+    if study == "monte carlo":  # the mean ranks the table bolds, on the scale 1..controllers
+        ranks = fig.axes[3]
+        assert ranks.get_ylim() == (0.5, len(summaries) + 0.5)
+        dots = [c.lines[0].get_ydata()[0] for c in ranks.containers]
+        assert dots == [c.episode_rank for s in summaries for c in s.cells["iae"]]
+
+
+def test_isv_is_shown_in_per_cent_of_the_best(skewed_study):
+    results, _, _ = skewed_study
+    summaries = summarize(results[:1] + results[3:4], ["ctc", "pid"])
+    ax = figures.indices_figure(summaries, ("isv",)).axes[0]
+    dots = [c.lines[0].get_ydata()[0] for c in ax.containers]
+    isv = [c.mean for s in summaries for c in s.cells["isv"]]
+    best = [min(isv[j], isv[3 + j]) for j in range(3)]
+    np.testing.assert_allclose(dots, [100.0 * (v / best[k % 3] - 1.0) for k, v in enumerate(isv)])
 
 
 def test_figure_writers_name_every_figure_or_only_fig8(trajectories, skewed_study, tmp_path):
@@ -112,3 +141,99 @@ def test_figure_writers_name_every_figure_or_only_fig8(trajectories, skewed_stud
 def test_one_row_when_the_legend_fits(trajectories):
     fig = figures.error_figure({name: trajectories[name] for name in NAMES[:3]})
     assert math.ceil(len(fig.legends[0].get_texts()) / fig.legends[0]._ncols) == 1
+
+
+def test_the_reference_lies_beneath_and_the_onsets_name_their_joints(trajectories):
+    fig = figures.tracking_figure({name: trajectories[name] for name in NAMES[:3]})
+    for ax in fig.axes:
+        reference, *runs = [line for line in ax.get_lines() if line.get_label() != "_nolegend_"
+                            and not line.get_label().startswith("_child")][:4]
+        assert reference.get_label() == "reference"
+        assert all(run.get_zorder() > reference.get_zorder() for run in runs)
+        assert len({tuple(run.get_dashes() if hasattr(run, "get_dashes") else ())
+                    for run in runs}) >= 1
+    assert [t.get_text() for t in fig.axes[0].texts] == ["j1"]  # SHORT: one fault, on joint 1
+
+
+def test_errors_are_on_symmetric_log_axes(trajectories):
+    fig = figures.error_figure({name: trajectories[name] for name in NAMES[:3]})
+    assert [ax.get_yscale() for ax in fig.axes] == ["symlog"] * 3
+    assert "$e = q_d - q$" in fig.axes[0].get_ylabel()
+
+
+def test_torques_lie_between_the_scenarios_saturation_lines(trajectories):
+    runs = {name: trajectories[name] for name in NAMES[:3]}
+    fig = figures.control_figure(runs)
+    limits = next(iter(runs.values())).scenario["torque_limit"]
+    for ax, limit in zip(fig.axes, limits):
+        levels = {line.get_ydata()[0] for line in ax.get_lines()
+                  if line.get_linestyle() == "--" and len(set(line.get_ydata())) == 1}
+        assert levels == {limit, -limit}
+        assert ax.get_ylim() == pytest.approx((-1.08 * limit, 1.08 * limit))
+
+
+def test_the_wrist_figure_shows_the_deviation_in_mm_and_distinct_end_markers(trajectories):
+    fig = figures.wrist_path_figure({name: trajectories[name] for name in NAMES[:4]})
+    deviation = next(ax for ax in fig.axes if ax.name == "rectilinear")
+    assert deviation.get_yscale() == "log" and "(mm)" in deviation.get_ylabel()
+    ends = [line.get_marker() for line in deviation.get_lines() if line.get_marker() != "None"]
+    assert len(ends) == len(set(ends)) == 4
+
+
+@pytest.mark.parametrize("draw", [figures.tracking_figure, figures.error_figure,
+                                  figures.control_figure, figures.wrist_path_figure])
+def test_no_text_leaves_the_canvas(trajectories, draw):
+    fig = draw(trajectories)
+    FigureCanvasAgg(fig).draw()
+    drawn = fig.get_tightbbox(fig.canvas.get_renderer())  # every drawn artist, in inches
+    canvas = fig.bbox_inches
+    assert drawn.x0 >= canvas.x0 - 0.01 and drawn.y0 >= canvas.y0 - 0.01
+    assert drawn.x1 <= canvas.x1 + 0.01 and drawn.y1 <= canvas.y1 + 0.01
+
+
+def _study(controller: str, effort_outlier: float):
+    """A two-objective Optuna study of 62 trials (a real one has 100): the defaults, a front,
+    and one outlying trial."""
+    optuna = pytest.importorskip("optuna")
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    from evaluate.studies.tuning.space import default_point
+
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    point = default_point(controller)
+    distributions = {k: FloatDistribution(0.1, 10.0, log=True) for k in point}
+    for k, (objective, effort) in enumerate([(0.1, 300.0), *((0.02 * 1.1 ** i, 900.0 / 1.1 ** i)
+                                                             for i in range(60)),
+                                             (1.0, effort_outlier)]):
+        params = point if k == 0 else {name: 1.0 + k / 100 for name in point}
+        study.add_trial(create_trial(params=params, distributions=distributions,
+                                     values=[objective, effort], user_attrs={
+                                         "objective": objective, "effort": effort,
+                                         "nominal_error": 0.0}))
+    return study
+
+
+def test_the_pareto_axes_are_robust_to_an_outlier_marked_at_the_edge():
+    from evaluate.studies.tuning.report import pareto_figure
+
+    ax = pareto_figure({c: _study(c, 1e7) for c in ("pid", "ctc")}).axes[0]
+    assert ax.get_ylim()[1] < 1e5  # not stretched to the outlier's 1e7
+    at_edge = [line for line in ax.get_lines() if line.get_marker() == "^"]
+    assert len(at_edge) == 2 and all(line.get_ydata()[0] == ax.get_ylim()[1] for line in at_edge)
+    defaults = [line.get_marker() for line in ax.get_lines() if line.get_markersize() == 10]
+    assert len(set(defaults)) == 2
+    assert "per second (N m/s)" in ax.get_ylabel()
+
+
+def test_the_learning_curves_axis_is_set_by_the_curves_not_by_a_far_reference():
+    curve = [{"simulation_steps": 1000 * k, "wall_time_s": 60.0 * k, "iqm": 1.0 + 0.1 * k,
+              "low": 0.9, "high": 1.5} for k in range(1, 5)]
+    analysis = {"sac-ctc": {"curve": curve, "seeds": [0, 1],
+                            "reference": {"controller": "ctc", "gains": "default"},
+                            "reference_validation_score": 1e6}}
+    fig = curves_figure(analysis)
+    ax = fig.axes[0]
+    assert ax.get_ylim()[1] < 10.0
+    assert "(rad s)" in ax.get_ylabel()
+    assert any("above the axis" in t.get_text() for t in fig.axes[1].texts)

@@ -69,7 +69,7 @@ def test_the_report_and_its_figure(synthetic, tmp_path):
     analysis = learning.analyse(results, scores)
     text = study_markdown(analysis)
     assert "| ppo-ctc | 3 | 1.097" in text and "| ctc (default) | 1.414 | 0.50" in text
-    curves_figure(analysis, tmp_path / "curves.png")
+    curves_figure(analysis).savefig(tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 10_000
 
 

@@ -6,7 +6,6 @@ Both read :func:`evaluate.studies.learning.analyse`'s output. The figure is draw
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -48,11 +47,10 @@ def study_markdown(analysis: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
-                  path: str | os.PathLike[str]) -> None:
+def curves_figure(analysis: Mapping[str, Mapping[str, Any]]) -> Figure:
     """Validation score (IQM over seeds, 95 % interval shaded) against simulation steps and
     against wall-clock time, one line per configuration, and each reference controller's own
-    validation score (dashed), as a PNG.
+    validation score (dashed).
 
     The log axis is set by robust limits of the curves' points
     (:func:`evaluate.reporting.style.robust_limits`), never by a reference line or an interval:
@@ -103,4 +101,4 @@ def curves_figure(analysis: Mapping[str, Mapping[str, Any]],
     figure_legend(figure, handles, labels)
     figure.suptitle("Learning curves: IQM over seeds of the held-out validation score, "
                     "95 % bootstrap interval over seeds (lower is better)", fontsize=10)
-    figure.savefig(path, dpi=120)
+    return figure
