@@ -107,7 +107,8 @@ def robust_limits(values: Iterable[float], *, log: bool = False,
         return (0.1, 10.0) if log else (0.0, 1.0)
     low, high = np.quantile(data, quantiles) if data.size else (kept.min(), kept.max())
     low, high = min([low, *kept]), max([high, *kept])
-    margin = pad * (high - low) or (0.5 if log else max(abs(high), 1.0) * 0.05)
+    # A single value: half a decade, or 5 % of the value, either side.
+    margin = pad * (high - low) if high > low else (0.5 if log else max(abs(high), 1.0) * 0.05)
     low, high = float(low - margin), float(high + margin)
     return (10.0 ** low, 10.0 ** high) if log else (low, high)
 
