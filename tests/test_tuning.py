@@ -28,7 +28,7 @@ from evaluate.studies.tuning.objective import (ENCODER_NOISE, NOMINAL_SETTLE_TIM
                                                TEST_SET_SEEDS, ScenarioSets, nominal_error,
                                                scenario_sets, score_candidates, set_seeds)
 from evaluate.studies.tuning.report import table_markdown
-from evaluate.studies.tuning.selection import publication_tables, select
+from evaluate.studies.tuning.selection import ResultTable, publication_tables, select
 from evaluate.studies.tuning.space import (default_point, distributions, edge_warnings,
                                            search_space, widened)
 from evaluate.studies.tuning.study import (budget, completed, is_feasible, open_storage,
@@ -385,3 +385,11 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
     assert result.returncode == 0, result.stderr
     gain_set = load_gain_set(tmp_path / "out" / "tuned.json")
     assert set(gain_set.gains_for("my_pd")) == {"kp", "kd"}
+
+
+def test_generated_counts_agree_with_their_nouns():
+    table = ResultTable("One row", ("pid",), np.array([[1.0], [2.0], [3.0]]), np.ones((3, 1), bool))
+    assert "Friedman test across the 1 row:" in table_markdown(table)
+    table = ResultTable("Two rows", ("pid", "pid tuned"), np.array([[1.0, 2.0], [2.0, 1.0]]),
+                        np.ones((2, 2), bool))
+    assert "Friedman test across the 2 rows:" in table_markdown(table)

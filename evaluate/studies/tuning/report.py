@@ -15,7 +15,7 @@ import numpy as np
 
 from agents.registry import gains_class_of
 from evaluate.reporting import summary
-from evaluate.reporting.cells import label
+from evaluate.reporting.cells import label, plural
 from evaluate.scoring import bootstrap, significance
 from evaluate.scoring.cost import geometric_mean
 from evaluate.studies.tuning.selection import (VALIDATION_CANDIDATES, ResultTable, Selection,
@@ -77,7 +77,8 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
                      else friedman.note)
     lines += ["", f"All {episodes} episodes of every row; the interval is a paired BCa bootstrap "
                   "of the mean log cost. Friedman test across the "
-                  f"{n_rows} row{'s' if n_rows != 1 else ''}: {friedman_text}; worse* / better* = significantly worse / better than "
+                  f"{plural(n_rows, 'row')}: {friedman_text}; worse* / better* = significantly worse / "
+                  "better than "
                   f"the best-ranked row at {alpha:g} (Wilcoxon signed-rank, Holm-corrected; "
                   "the direction is the sign of the signed-rank sum of the paired "
                   "differences)."]
@@ -179,7 +180,6 @@ def report_markdown(record: Mapping[str, Any],
     episodes = sum(log["episodes"] for log in logs.values())
     arm_steps = sum(log["arm_steps"] for log in logs.values())
     rounds = sum(log["rounds"] for log in logs.values())
-    rounds_text = f"{rounds} batched round" + ("s" if rounds != 1 else "")
     widenings = {c: [len(logs[str(seed)]["widenings"].get(c, [])) for seed in seeds]
                  for c in controllers}
     lines = [
@@ -209,7 +209,7 @@ def report_markdown(record: Mapping[str, Any],
         + (f"; randomized() options {record['real_joints']}" if record["real_joints"] else "")
         + " |",
         f"| Optimization | {trials} trials, {episodes} episodes ({arm_steps:.3g} arm-steps) "
-        f"in {rounds_text}: {timing['optimization']:.0f} s, "
+        f"in {plural(rounds, 'batched round')}: {timing['optimization']:.0f} s, "
         f"{arm_steps / timing['optimization']:.3g} arm-steps/s |",
         f"| Validation, test | {timing['validation']:.0f} s, {timing['test']:.0f} s |",
         f"| Wall time, total | {timing['total']:.0f} s ({timing['total'] / 60:.1f} min) |",
@@ -244,34 +244,57 @@ def report_markdown(record: Mapping[str, Any],
 
 def pareto_figure(studies: Mapping[str, Any]) -> Any:
     """Every controller's Pareto front (tracking vs effort) on the same log-log axes, with
-    each study's other feasible trials faint and its defaults marked (matplotlib, Agg)."""
+    each study's other feasible trials faint and its defaults marked (matplotlib, Agg).
+
+    The axes are set by robust limits (:func:`evaluate.reporting.style.robust_limits`: the 2-98 %
+    quantiles of every feasible trial, widened to show every front and default), so a few
+    outlying trials do not crowd the fronts into a corner; those beyond the axes are drawn at
+    the edge as triangles (:func:`evaluate.reporting.style.mark_clipped`). Each controller's
+    defaults have a marker of its own (:func:`evaluate.reporting.style.markers`).
+    """
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    from evaluate.reporting.figures import colours
+    from evaluate.reporting.style import (CLIPPED_LABEL, clipped_handle, colours, mark_clipped,
+                                          markers, robust_limits)
 
-    palette = colours(list(studies))
-    fig = Figure(figsize=(7.5, 5.0), layout="constrained")
+    palette, marker = colours(list(studies)), markers(list(studies))
+    fig = Figure(figsize=(7.5, 5.2), layout="constrained")
     ax = fig.add_subplot()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    clouds, shown, handles = {}, ([], []), []
     for controller, study in studies.items():
         trials = completed(study)
         colour = palette[controller]
         feasible = [t for t in trials if is_feasible(t)]
-        ax.scatter([t.user_attrs["objective"] for t in feasible],
-                   [t.user_attrs["effort"] for t in feasible], s=6, alpha=0.25, color=colour,
-                   linewidths=0)
+        clouds[controller] = ([t.user_attrs["objective"] for t in feasible],
+                              [t.user_attrs["effort"] for t in feasible])
+        ax.scatter(*clouds[controller], s=6, alpha=0.25, color=colour, linewidths=0)
         front = pareto_front(trials)
+        default = next(t for t in trials if t.params == default_point(controller))
+        for t in (*front, default):
+            shown[0].append(t.user_attrs["objective"])
+            shown[1].append(t.user_attrs["effort"])
         ax.step([t.user_attrs["objective"] for t in front],
                 [t.user_attrs["effort"] for t in front], where="post", color=colour,
-                marker="o", markersize=3.5, label=f"{label(controller)} ({len(front)})")
-        default = next(t for t in trials if t.params == default_point(controller))
-        ax.scatter([default.user_attrs["objective"]], [default.user_attrs["effort"]],
-                   marker="*", s=110, color=colour, edgecolors="black", linewidths=0.6,
-                   zorder=3)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+                marker="o", markersize=3, linewidth=1.3)
+        ax.plot([default.user_attrs["objective"]], [default.user_attrs["effort"]],
+                marker=marker[controller], markersize=10, color=colour,
+                markeredgecolor="black", markeredgewidth=0.8, linestyle="none", zorder=5)
+        handles.append((Line2D([], [], color=colour, marker=marker[controller], markersize=7,
+                               markeredgecolor="black", markeredgewidth=0.6),
+                        f"{label(controller)} ({len(front)})"))
+    ax.set_xlim(*robust_limits([x for xs, _ in clouds.values() for x in xs], log=True,
+                               keep=shown[0]))
+    ax.set_ylim(*robust_limits([y for _, ys in clouds.values() for y in ys], log=True,
+                               keep=shown[1]))
+    clipped = sum(mark_clipped(ax, xs, ys, palette[c]) for c, (xs, ys) in clouds.items())
+    if clipped:
+        handles.append((clipped_handle(), f"{CLIPPED_LABEL}: {clipped}"))
     ax.set_xlabel("tracking: geometric mean of the penalised summed IAE (rad s)")
-    ax.set_ylabel("effort: geometric mean of the summed torque variation (N m/s)")
-    ax.set_title("Pareto fronts on the training set (star: default gains)")
+    ax.set_ylabel("effort: geometric mean of the summed torque variation\nper second (N m/s)")
+    ax.set_title("Pareto fronts on the training set (large marker: the default gains)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(title="controller (front size)", fontsize=8)
+    ax.legend(*zip(*handles), title="controller (front size)", fontsize=8)
     return fig
