@@ -293,4 +293,6 @@ def test_docs_leaderboard_is_the_rendering_of_its_results_file():
     assert board["suite"]["complete"]
     assert board["suite"]["sha256"] == suites.load("ftc-v1").checksum(), (
         "docs/leaderboard.md is stale: run `python tools/update_leaderboard.py`")
-    assert leaderboard.markdown(board) in (ROOT / "docs" / "leaderboard.md").read_text()
+    doc = (ROOT / "docs" / "leaderboard.md").read_text()
+    assert leaderboard.markdown(board) in doc
+    assert leaderboard.findings_markdown(board) in doc

@@ -41,7 +41,7 @@ GAINS = ("default", "tuned", "tuned-noisy", "tuned-robust")
 ARGUMENTS = ["--suite", SUITE, "--gains", ",".join(GAINS), "--controllers",
              ",".join(CONTROLLERS)]
 RESULT = f"docs/results/leaderboard/{SUITE}.json"
-BLOCK = "docs/leaderboard.md#leaderboard"
+BLOCKS = ["docs/leaderboard.md#leaderboard", "docs/leaderboard.md#leaderboard-findings"]
 
 
 def block(board: dict, where: str) -> str:
@@ -79,19 +79,21 @@ def main(argv: list[str]) -> int:
         board = json.loads(kept.read_text(encoding="utf-8"))
         print(f"ran {SUITE} in {time.perf_counter() - start:.0f} s")
     text = DOC.read_text(encoding="utf-8")
-    generated = f"<!-- leaderboard:begin -->\n{block(board, where)}<!-- leaderboard:end -->"
-    new, count = re.subn(r"<!-- leaderboard:begin -->.*?<!-- leaderboard:end -->",
-                         lambda _: generated, text, flags=re.DOTALL)
-    if count != 1:
-        raise SystemExit(f"{DOC} has no <!-- leaderboard:begin --> ... :end --> block")
-    DOC.write_text(new, encoding="utf-8")
+    for marker, content in (("leaderboard", block(board, where)),
+                            ("leaderboard-findings", leaderboard.findings_markdown(board))):
+        generated = f"<!-- {marker}:begin -->\n{content}<!-- {marker}:end -->"
+        text, count = re.subn(rf"<!-- {marker}:begin -->.*?<!-- {marker}:end -->",
+                              lambda _: generated, text, flags=re.DOTALL)
+        if count != 1:
+            raise SystemExit(f"{DOC} has no <!-- {marker}:begin --> ... :end --> block")
+    DOC.write_text(text, encoding="utf-8")
     if argv == ["--render"]:
-        provenance.rerender("leaderboard", blocks=[BLOCK])
+        provenance.rerender("leaderboard", blocks=BLOCKS)
     else:
         components = [provenance.closed_loop(e["controller"], e["gains"])
                       for e in board["entries"]] + [f"suite:{SUITE}", "statistics"]
         provenance.record("leaderboard", command="python tools/update_leaderboard.py",
-                          components=components, files=[RESULT], blocks=[BLOCK])
+                          components=components, files=[RESULT], blocks=BLOCKS)
     print(f"wrote {DOC.relative_to(ROOT)}, {kept.relative_to(ROOT)} and "
           f"{provenance.MANIFEST.relative_to(ROOT)}")
     return 0

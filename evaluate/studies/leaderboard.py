@@ -43,7 +43,8 @@ from puma_env.scenario import Scenario
 
 __all__ = ["BOOTSTRAP_SEED", "CONFIDENCE", "COST_FLOOR", "FORMAT", "RESAMPLES", "Row",
            "SCHEMA_PATH", "SCHEMA_VERSION", "SCORE_DEFINITION", "STATISTICS_DEFINITION",
-           "Scores", "document", "episode_costs", "markdown", "schema", "score", "suite_tasks"]
+           "Scores", "document", "episode_costs", "findings_markdown", "markdown", "schema",
+           "score", "suite_tasks"]
 
 FORMAT = "puma-faulty leaderboard"
 SCHEMA_VERSION = 1
@@ -307,3 +308,28 @@ def markdown(board: Mapping[str, Any]) -> str:
 def schema() -> dict[str, Any]:
     """The JSON Schema of a leaderboard document (draft 2020-12)."""
     return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+
+
+def _row(entry: Mapping[str, Any]) -> str:
+    return f"{entry['label']} ({entry['gains']})"
+
+
+def findings_markdown(board: Mapping[str, Any]) -> str:
+    """The facts the prose of docs/leaderboard.md rests on, computed from a results file:
+    per family the three best rows and the rows that lost half of its episodes or more, and
+    the weight of one family in the score."""
+    families = [f["name"] for f in board["suite"]["families"]]
+    entries = board["entries"]
+    lines = [f"Every family weighs 1/{len(families)} of the log score, the single `paper` "
+             "episode included: losing it multiplies a row's score by (penalty / its paper "
+             f"cost)^(1/{len(families)}).", "",
+             "| Family | Best three rows | Rows that lost half of its episodes or more |",
+             "| --- | --- | --- |"]
+    for name in families:
+        ranked = sorted(entries, key=lambda e: e["families"][name]["score"])
+        size = ranked[0]["families"][name]["episodes"]
+        losing = [f"{_row(e)}: {e['families'][name]['lost']}/{size}" for e in entries
+                  if 2 * e["families"][name]["lost"] >= size and e["families"][name]["lost"]]
+        lines.append(f"| `{name}` | " + ", ".join(_row(e) for e in ranked[:3]) + " | "
+                     + ("; ".join(losing) or "none") + " |")
+    return "\n".join(lines) + "\n"
