@@ -195,8 +195,9 @@ def _statistics() -> Any:
     return {"bootstrap": bootstrap.bootstrap_ci(sample, n_resamples=999),
             "friedman": friedman, "wilcoxon_holm": significance.wilcoxon_holm(sample.T, best=2),
             "geometric_mean": [geometric_mean(row) for row in sample],
-            "iqm": iqm_interval(sample[:2, :10]),
-            "improvement": improvement_probability(sample[:2, :10], sample[2:, :10])}
+            "iqm": iqm_interval(sample[:2, :10], n_resamples=200),
+            "improvement": improvement_probability(sample[:2, :10], sample[2:, :10],
+                                                   n_resamples=200)}
 
 
 def _tuning() -> Any:
