@@ -13,6 +13,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from puma_env import batch, jit, layout, scenarios, validation
+from puma_env.fault_labels import LabelSchedule
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
@@ -165,7 +166,10 @@ class PumaFaultyEnv(gym.Env):
     just taken (which started at ``step_start_time``): ``torque_command``, ``torque_applied``
     (saturated), ``torque_actuator`` (after the drive's lag and rate limit),
     ``torque_delivered`` (after the actuator faults), ``fault_torque`` (their difference),
-    ``disturbance``; and ``diverged``.
+    ``disturbance``; ``diverged``; and the fault labels of :mod:`puma_env.fault_labels`, per
+    joint: ``actuator_fault_active`` (bool, over the step just taken), ``actuator_fault_kind``
+    (the kind code, 0 for none), ``sensor_fault_active`` and ``sensor_fault_kind`` (of the
+    reading made at ``time``).
 
     ## Rewards
 
@@ -231,7 +235,8 @@ class PumaFaultyEnv(gym.Env):
       faults, measurement and drive options (off by default: the same results without them)
       and the info keys ``q_measured``, ``qd_measured``, ``torque_actuator``; then registered
       with ``max_episode_steps`` (the paper's 10 000 steps), and a bad seed raises
-      :class:`puma_env.validation.SeedError`, a ``ValueError`` and a ``gymnasium.error.Error``.
+      :class:`puma_env.validation.SeedError`, a ``ValueError`` and a ``gymnasium.error.Error``;
+      then the ground-truth fault labels in ``info`` (the same results).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -288,6 +293,7 @@ class PumaFaultyEnv(gym.Env):
         self._arms.load(0, scenario, noise_key)
         self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
+        self._labels = LabelSchedule(scenario)
         self._diverged = False
         self._wrist_path: list[FloatArray] = []
         return out[0]
@@ -377,6 +383,7 @@ class PumaFaultyEnv(gym.Env):
         for key in ("time", "step_start_time", "payload_mass"):
             info[key] = float(info[key])
         info["diverged"] = bool(row[layout.OUT_TERMINATED])
+        info.update(self._labels.at(info["step_start_time"], info["time"]))
         return obs, info
 
     def render(self) -> NDArray[np.uint8] | None:

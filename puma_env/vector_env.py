@@ -20,6 +20,7 @@ from puma_env.dynamics import make_model
 from puma_env.env import (REGISTERED_EPISODE_STEPS, PumaFaultyEnv, RewardWeights, apply_overrides,
                           observation_space, require_torque_limit, reward_weights_from,
                           warn_registered_cut)
+from puma_env.fault_labels import table_labels
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import Scenario
 from puma_env.scenarios import ScenarioSpec
@@ -102,8 +103,9 @@ class PumaFaultyVectorEnv(VectorEnv):
 
     ## Info
 
-    A dict of arrays with the single env's keys (``time``, ``q``, ``torque_delivered``, ...),
-    leading axis ``num_envs``, each with its boolean mask ``_key`` as Gymnasium's vector envs
+    A dict of arrays with the single env's keys (``time``, ``q``, ``torque_delivered``, ...,
+    the fault labels ``actuator_fault_active`` and the rest, shape ``(num_envs, 3)``), leading
+    axis ``num_envs``, each with its boolean mask ``_key`` as Gymnasium's vector envs
     give. The arrays of one step are views of one buffer, fresh each step.
 
     ## Arguments
@@ -353,22 +355,37 @@ class PumaFaultyVectorEnv(VectorEnv):
         for i in np.flatnonzero(ended):
             final_obs[i] = out[i, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
         indices = np.flatnonzero(ended)
+        final_labels = self._labels(last)  # of the ended episodes' scenarios, before the reset
         self._begin(indices, [None] * len(indices), out, ended)
         info = self._info(out, np.ones(self.num_envs, dtype=bool))
         info["final_obs"], info["_final_obs"] = final_obs, ended.copy()
-        info["final_info"] = self._info(last, ended.copy(), diverged=terminated & ended)
+        info["final_info"] = self._info(last, ended.copy(), diverged=terminated & ended,
+                                        labels=final_labels)
         info["_final_info"] = ended.copy()
         return info
 
     def _info(self, out: FloatArray, mask: NDArray[np.bool_],
-              diverged: NDArray[np.bool_] | None = None) -> dict[str, Any]:
-        """The info dict of arrays, each key with its mask ``_key``, from the output rows."""
+              diverged: NDArray[np.bool_] | None = None,
+              labels: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The info dict of arrays, each key with its mask ``_key``, from the output rows; the
+        fault labels from the arms' current tables unless ``labels`` are given, none (zero)
+        outside ``mask`` as the other entries there."""
         info: dict[str, Any] = {}
         for key, col in layout.INFO_COLUMNS.items():
             info[key], info["_" + key] = out[:, col], mask
         info["diverged"] = (out[:, layout.OUT_TERMINATED] != 0.0) if diverged is None else diverged
         info["_diverged"] = mask
+        for key, value in (self._labels(out) if labels is None else labels).items():
+            info[key] = np.where(mask[:, None], value, 0).astype(value.dtype)
+            info["_" + key] = mask
         return info
+
+    def _labels(self, out: FloatArray) -> dict[str, Any]:
+        """The fault labels of :mod:`puma_env.fault_labels` of every arm at the times of ``out``."""
+        arms = self._arms
+        return table_labels(arms.faults, arms.params[:, layout.P_NUM_FAULTS], arms.sensor_faults,
+                            arms.params[:, layout.P_NUM_SENSOR_FAULTS],
+                            out[:, layout.OUT_STEP_START], out[:, layout.OUT_TIME])
 
     def _checked_mask(self, mask: Any) -> NDArray[np.bool_]:
         """A copy of ``options["reset_mask"]``, refused with SyncVectorEnv's exception types."""

@@ -31,7 +31,10 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from puma_env.fault_labels import scenario_labels
+from puma_env.scenario import Scenario
 from puma_env.typing import FloatArray
 
 __all__ = ["SCALAR_SERIES", "STATE_SERIES", "STEP_SERIES", "Trajectory"]
@@ -165,6 +168,28 @@ class Trajectory:
     def end_time(self) -> float:
         """Time at which the run stopped (s): the divergence time, else the last sample's."""
         return self.divergence_time if self.divergence_time is not None else float(self.time[-1])
+
+    def fault_labels(self) -> dict[str, NDArray[Any]]:
+        """The ground-truth fault labels of :mod:`puma_env.fault_labels`, from the record's
+        scenario: the actuator ones on the step grid (``T`` rows, row k over
+        ``[t_k, t_{k+1})``), the sensor ones on the state grid (``T + 1`` rows, the reading at
+        ``t_k``), each with 3 columns; the envs' ``info`` gives the same, step by step.
+
+        Raises
+        ------
+        ValueError
+            If the record has no scenario (a CSV file, an env without one).
+        """
+        if not self.scenario:
+            raise ValueError("the trajectory has no scenario to derive fault labels from (a CSV "
+                             "file keeps none; the .npz file of save() does)")
+        scenario = Scenario.from_dict(self.scenario)
+        steps = scenario_labels(scenario, self.time[:-1], self.time[1:])
+        states = scenario_labels(scenario, self.time, self.time)
+        return {"actuator_fault_active": steps["actuator_fault_active"],
+                "actuator_fault_kind": steps["actuator_fault_kind"],
+                "sensor_fault_active": states["sensor_fault_active"],
+                "sensor_fault_kind": states["sensor_fault_kind"]}
 
     def held(self, name: str) -> FloatArray:
         """A step array on the state grid: its last row repeated over the final sample.
