@@ -20,22 +20,37 @@ from agents.policies import BatchedPolicy, is_batched
 from puma_env.dynamics import ArmModel
 from puma_env.scenario import PlantLimits
 
-__all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "make",
-           "presentation", "register"]
+__all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "lookup",
+           "make", "presentation", "register", "registrar"]
 
 _REGISTRY: dict[str, Callable[..., Any]] = {}
 
 C = TypeVar("C", bound=Callable[..., Any])
 
 
-def register(name: str) -> Callable[[C], C]:
-    """Class decorator (or factory decorator) adding a policy to :func:`make` under ``name``."""
-    def decorator(factory: C) -> C:
-        if name in _REGISTRY:
-            raise ValueError(f"policy {name!r} registered twice")
-        _REGISTRY[name] = factory
-        return factory
-    return decorator
+def registrar(table: dict[str, Callable[..., Any]], what: str) -> Callable[[str], Callable[[C], C]]:
+    """The ``register(name)`` decorator of a registry ``table`` of ``what`` (``"policy"``,
+    ``"detector"``): it adds a class or factory under ``name``, once."""
+    def register_as(name: str) -> Callable[[C], C]:
+        def decorator(factory: C) -> C:
+            if name in table:
+                raise ValueError(f"{what} {name!r} registered twice")
+            table[name] = factory
+            return factory
+        return decorator
+    return register_as
+
+
+def lookup(table: dict[str, Callable[..., Any]], name: str, what: str) -> Callable[..., Any]:
+    """The factory registered in ``table`` as ``name``; a ``ValueError`` naming the registered
+    ones for an unknown ``name``."""
+    if name not in table:
+        raise ValueError(f"unknown {what} {name!r}; available: {sorted(table)}")
+    return table[name]
+
+
+#: Class decorator (or factory decorator) adding a policy to :func:`make` under ``name``.
+register = registrar(_REGISTRY, "policy")
 
 
 _PLUGINS: set[str] = set()
@@ -157,13 +172,11 @@ def make(name: str, *, limits: PlantLimits | None = None, model: ArmModel | None
     >>> agents.registry.make("pid", gains="tuned").gains.kp != agents.registry.make("pid").gains.kp
     True
     """
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; available: {available()}")
+    factory = lookup(_REGISTRY, name, "controller")
     if gains is not None:
         from agents.gain_sets import load_gain_set
 
         kwargs = {**load_gain_set(gains).gains_for(name), **kwargs}
-    factory = _REGISTRY[name]
     if isinstance(factory, type) and issubclass(factory, Controller):
         backend = kwargs.pop("backend", "auto")
         policy = factory(factory.gains_class.from_dict(kwargs), limits=limits, model=model,
