@@ -10,7 +10,7 @@ saturated as the env saturates it; the drive's lag is not known).
 Written once, run two ways. A detector's :attr:`Detector.update_law` is a function of one arm's
 measured ``q1..qd3`` (floats, or arrays over arms), the arm's commanded torques ``u[j]``, its
 state ``state[j, k]``, the parameter rows ``params[k, j]`` and the period, writing
-``out[c, j]`` (c: alarm, kind, estimate). It uses arithmetic, numpy ufuncs and the elementwise
+``out[c, j]`` (c: alarm, kind, estimate, score). It uses arithmetic, numpy ufuncs and the elementwise
 AKB functions of :mod:`puma_env.dynamics` only, so numpy runs it on arrays of every arm at once
 (the reference path) and numba compiles the very same source into one loop over arms (the
 default); the two agree to 1e-12 (``tests/test_detectors.py``).
@@ -105,23 +105,26 @@ def joint_kind(alarm, sensor):
 class DetectorParams(PositiveJointGains):
     """Base of the detectors' parameters: three positive numbers per field, one per joint.
     Every detector's rows begin with the consistency check's two, the threshold of
-    :func:`consistency_law` (rad/s, above the encoder noise's and the quantization's share
-    of the backward difference) and its hold (s); its own follow."""
+    :func:`consistency_law` (rad/s; 1.25 times its largest value on the fault-free
+    calibration set, docs/fdi.md "Thresholds") and its hold (s); its own follow."""
 
-    consistency: tuple[float, float, float] = (0.5, 0.5, 0.5)  # rad/s
+    consistency: tuple[float, float, float] = (0.3762, 0.3789, 0.4224)  # rad/s, calibrated
     consistency_hold: tuple[float, float, float] = (0.05, 0.05, 0.05)  # s
 
 
 class DetectorOutput(NamedTuple):
     """What a detector says, per arm and joint, at the time of the observation it was given.
 
-    ``alarm`` (bool), ``kind`` (int: 0, :data:`ACTUATOR`, :data:`SENSOR`) and ``estimate``,
-    the estimated fault torque (N m); each of shape (N, 3), or (3,) for one observation.
+    ``alarm`` (bool), ``kind`` (int: 0, :data:`ACTUATOR`, :data:`SENSOR`), ``estimate``, the
+    estimated fault torque (N m), and ``score``, the decision statistic over its threshold (the
+    alarm is score > 1; a threshold sweep scales the 1); each of shape (N, 3), or (3,) for one
+    observation.
     """
 
     alarm: BoolArray
     kind: Any
     estimate: FloatArray
+    score: FloatArray
 
 
 _KERNELS: dict[Callable, Callable] = {}
@@ -131,7 +134,7 @@ def _rows(start, stop, obs, torque, state, params, dt, out):
     """Template of a kernel: the detector's update of every arm ``start <= i < stop``."""
     for i in range(start, stop):
         update(obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4], obs[i, 5], torque[i],
-               state[i], params, dt, out[i])
+               state[i], params, dt, out[i])  # noqa: F821 (bound by _kernel)
 
 
 def _kernel(update: Callable, helpers: tuple[Callable, ...]) -> Callable:
@@ -266,14 +269,15 @@ class Detector:
         torque = np.ascontiguousarray(torque.reshape(n, 3))
         if not (np.isfinite(obs).all() and np.isfinite(torque).all()):
             raise ValueError(f"{self.name}: the observation or the torque is not finite")
-        out = np.empty((n, 3, 3))
+        out = np.empty((n, 4, 3))
         if self._kernel is not None:
             run_in_blocks(self._kernel, n, threads_for(n), obs, torque, self.state, self.table,
                           self.dt, out, min_rows=Controller.block_rows)
         else:
             type(self).update_law(*obs[:, :6].T, torque.T, self.state.transpose(1, 2, 0),
                                   self.table, self.dt, out.transpose(1, 2, 0))
-        result = DetectorOutput(out[:, 0] != 0.0, out[:, 1].astype(np.int64), out[:, 2])
+        result = DetectorOutput(out[:, 0] != 0.0, out[:, 1].astype(np.int64), out[:, 2],
+                                out[:, 3])
         return DetectorOutput(*(x[0] for x in result)) if single else result
 
     def config(self) -> dict[str, Any]:

@@ -33,19 +33,21 @@ CUSUM_STATE = 2
 @dataclass(frozen=True)
 class CusumParams(DetectorParams):
     """Parameters of :class:`Cusum`, per joint: the observer's gain K_O (1/s), the drift nu
-    (N m) and the threshold h (N m s), chosen on fault-free episodes (docs/fdi.md)."""
+    (N m) and the threshold h (N m s), chosen on the fault-free calibration set
+    (``tools/calibrate_detectors.py``, docs/fdi.md "Thresholds"). Joint 3's h is large: a
+    payload holds its |r| above nu for seconds, and the sum of that sets h."""
 
     observer_gain: Vector3 = (20.0, 20.0, 20.0)  # 1/s
-    drift: Vector3 = (20.0, 30.0, 15.0)  # N m
-    threshold: Vector3 = (2.0, 3.0, 1.5)  # N m s
+    drift: Vector3 = (22.52, 48.94, 31.44)  # N m, 0.75 x the fault-free peak of |r|
+    threshold: Vector3 = (0.009383, 0.02117, 14.91)  # N m s, 1.25 x the fault-free peak sum
 
 
 def cusum_law(r, s, drift, threshold, dt):
     """One step of the two-sided CUSUM of one joint, elementwise; ``s[0:2]`` = (g+, g-).
-    Returns the alarm (1.0 or 0.0)."""
+    Returns the score max(g+, g-) / h (an alarm above 1)."""
     s[0] = np.maximum(0.0, s[0] + (r - drift) * dt)
     s[1] = np.maximum(0.0, s[1] + (-r - drift) * dt)
-    return 1.0 * ((s[0] > threshold) | (s[1] > threshold))
+    return np.maximum(s[0], s[1]) / threshold
 
 
 def cusum_update(q1, q2, q3, qd1, qd2, qd3, u, state, params, dt, out):
@@ -60,10 +62,11 @@ def cusum_update(q1, q2, q3, qd1, qd2, qd3, u, state, params, dt, out):
     for j in range(3):
         s = state[j]
         r = observer_law(p[j], beta[j], u[j], s, params[2, j], params[5, j], dt)
-        alarm = cusum_law(r, s[OBSERVER_STATE:], params[3, j], params[4, j], dt)
+        score = cusum_law(r, s[OBSERVER_STATE:], params[3, j], params[4, j], dt)
+        alarm = 1.0 * (score > 1.0)
         sensor = consistency_law(q[j], qd[j], s[OBSERVER_STATE + CUSUM_STATE:], params[0, j],
                                  params[1, j], dt)
-        out[0, j], out[1, j], out[2, j] = alarm, joint_kind(alarm, sensor), r
+        out[0, j], out[1, j], out[2, j], out[3, j] = alarm, joint_kind(alarm, sensor), r, score
 
 
 @register("cusum")

@@ -40,11 +40,13 @@ class MomentumParams(DetectorParams):
 
     ``observer_gain`` K_O = 20 1/s (time constant 50 ms): the residual's noise is K_O times
     the momentum's (M q' with the rate's noise), so a faster observer pays in threshold.
-    ``threshold``: chosen on fault-free episodes (docs/fdi.md, "Thresholds").
+    ``threshold``: 1.25 times the largest |r| on 72 fault-free episodes with payloads,
+    disturbances and noise, disjoint from ftc-v1 (``tools/calibrate_detectors.py``,
+    docs/fdi.md "Thresholds"); the payload's torque, unknown to the model, sets most of it.
     """
 
     observer_gain: Vector3 = (20.0, 20.0, 20.0)  # 1/s
-    threshold: Vector3 = (40.0, 60.0, 30.0)  # N m
+    threshold: Vector3 = (37.54, 81.57, 52.40)  # N m, 1.25 x the fault-free peak
 
 
 def observer_law(p, beta, u, s, gain, limit, dt):
@@ -73,10 +75,11 @@ def momentum_update(q1, q2, q3, qd1, qd2, qd3, u, state, params, dt, out):
     for j in range(3):
         s = state[j]
         r = observer_law(p[j], beta[j], u[j], s, params[2, j], params[4, j], dt)
-        alarm = 1.0 * (np.abs(r) > params[3, j])
+        score = np.abs(r) / params[3, j]
+        alarm = 1.0 * (score > 1.0)
         sensor = consistency_law(q[j], qd[j], s[OBSERVER_STATE:], params[0, j], params[1, j],
                                  dt)
-        out[0, j], out[1, j], out[2, j] = alarm, joint_kind(alarm, sensor), r
+        out[0, j], out[1, j], out[2, j], out[3, j] = alarm, joint_kind(alarm, sensor), r, score
 
 
 @register("momentum")

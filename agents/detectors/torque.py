@@ -37,11 +37,11 @@ RESIDUAL_STATE = 5
 @dataclass(frozen=True)
 class TorqueParams(DetectorParams):
     """Parameters of :class:`TorqueResidual`, per joint: the low-pass cutoff f_c (Hz) of the
-    acceleration and the torque, and the threshold (N m), chosen on fault-free episodes
-    (docs/fdi.md)."""
+    acceleration and the torque, and the threshold (N m), chosen on the fault-free
+    calibration set (``tools/calibrate_detectors.py``, docs/fdi.md "Thresholds")."""
 
     cutoff: Vector3 = (5.0, 5.0, 5.0)  # Hz
-    threshold: Vector3 = (40.0, 60.0, 30.0)  # N m
+    threshold: Vector3 = (45.34, 101.6, 56.22)  # N m, 1.25 x the fault-free peak
 
 
 def acceleration_law(qd, s, cutoff, dt):
@@ -77,10 +77,11 @@ def torque_update(q1, q2, q3, qd1, qd2, qd3, u, state, params, dt, out):
     for j in range(3):
         s = state[j]
         r = torque_residual_law(tau[j], u[j], s, params[2, j], params[4, j], dt)
-        alarm = 1.0 * (np.abs(r) > params[3, j])
+        score = np.abs(r) / params[3, j]
+        alarm = 1.0 * (score > 1.0)
         sensor = consistency_law(q[j], qd[j], s[RESIDUAL_STATE:], params[0, j], params[1, j],
                                  dt)
-        out[0, j], out[1, j], out[2, j] = alarm, joint_kind(alarm, sensor), r
+        out[0, j], out[1, j], out[2, j], out[3, j] = alarm, joint_kind(alarm, sensor), r, score
 
 
 @register("torque")

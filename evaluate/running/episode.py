@@ -200,6 +200,10 @@ class EpisodeTask:
     imports : tuple of str
         Modules or ``.py`` files to import before building the policy, where the task runs
         (they register user controllers; see :func:`agents.registry.import_plugins`).
+    detectors : tuple of str
+        Detectors (:func:`agents.detectors.registry.make`) to run in the loop, fed by the
+        observation and this controller's command; scored into :attr:`EpisodeResult.fdi`.
+        Run by the batched engine (:func:`evaluate.running.lockstep.run_batch`).
     """
 
     controller: str
@@ -209,6 +213,7 @@ class EpisodeTask:
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     keep_trajectory: bool = False
     imports: tuple[str, ...] = ()
+    detectors: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -233,6 +238,9 @@ class EpisodeResult:
         The policy's ``config()``.
     trajectory : Trajectory or None
         Present if the task asked for it.
+    fdi : dict or None
+        Per detector of the task, its FDI record and threshold sweep
+        (:meth:`evaluate.running.diagnosis.Diagnosis.result`); None without detectors.
     """
 
     controller: str
@@ -243,12 +251,17 @@ class EpisodeResult:
     error: str | None = None
     config: dict[str, Any] = field(default_factory=dict)
     trajectory: Trajectory | None = None
+    fdi: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-serialisable dictionary of everything but the trajectory."""
-        return {"controller": self.controller, "episode": self.episode, "status": self.status,
+        """Plain JSON-serialisable dictionary of everything but the trajectory (``fdi`` only
+        where there is one)."""
+        data = {"controller": self.controller, "episode": self.episode, "status": self.status,
                 "metrics": None if self.metrics is None else self.metrics.to_dict(),
                 "end_time": self.end_time, "error": self.error, "config": self.config}
+        if self.fdi is not None:
+            data["fdi"] = self.fdi
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "EpisodeResult":
@@ -258,7 +271,7 @@ class EpisodeResult:
                    status=data["status"],
                    metrics=None if metrics is None else EpisodeMetrics.from_dict(metrics),
                    end_time=float(data["end_time"]), error=data["error"],
-                   config=dict(data["config"]))
+                   config=dict(data["config"]), fdi=data.get("fdi"))
 
     @property
     def note(self) -> str:
@@ -276,6 +289,9 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
     A policy that cannot be built (unknown gains, a missing model file) gives a "failed"
     result with the message, like one that raises while running.
     """
+    if task.detectors:
+        raise ValueError("detectors run in the batched engine (evaluate.running.lockstep); "
+                         "the per-episode path has none")
     env = PumaFaultyEnv(scenario=task.scenario)
     try:
         policy = agents.registry.make(task.controller, limits=task.scenario.limits,

@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode
 
 import agents
 from agents.policies import is_batched
+from evaluate.running.diagnosis import Diagnosis
 from evaluate.running.episode import (EpisodeResult, EpisodeTask, TrajectoryRecorder,
                                       _policy_identity)
 from evaluate.scoring.online import RunningMetrics
@@ -178,6 +179,14 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     env = PumaFaultyVectorEnv(n, scenario=[t.scenario for t in tasks],
                               autoreset_mode=AutoresetMode.DISABLED)
     obs, info = env.reset(seed=[t.seed for t in tasks])
+    watched = np.array([bool(t.detectors) for t in tasks])
+    diagnosis = None
+    if watched.any():
+        names = tasks[int(np.flatnonzero(watched)[0])].detectors
+        if any(t.detectors not in ((), names) for t in tasks):
+            raise ValueError("the tasks of a batch must ask for the same detectors (or none)")
+        diagnosis = Diagnosis(names, tasks[0].scenario.limits, n,
+                              max(t.scenario.num_steps for t in tasks) + 1)
     metrics = RunningMetrics([t.scenario.fault_onsets for t in tasks],
                              [t.scenario.dt for t in tasks])
     metrics.start(info["tracking_error"])
@@ -197,9 +206,10 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
                 divergence_time=divergence_time[i], error=errors.get(i))
         end_time = (divergence_time[i] if divergence_time[i] is not None
                     else float(metrics.last_time[i]))
+        fdi = diagnosis.result(i) if diagnosis is not None and watched[i] else None
         finish(i, EpisodeResult(task.controller, task.episode, status, metrics.result(i),
                                 end_time, error=errors.get(i), config=controller.config,
-                                trajectory=trajectory))
+                                trajectory=trajectory, fdi=fdi))
 
     steps = 0
     while running.any():
@@ -219,6 +229,8 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
             torque[~finite] = 0.0
         for i in [i for i in errors if running[i]]:
             end(i, "failed")
+        if diagnosis is not None:
+            diagnosis.record(obs, torque, info, running & watched)
         obs, reward, terminated, truncated, info = env.step(torque)
         diverged = info["diverged"] & running
         accepted = running & ~diverged

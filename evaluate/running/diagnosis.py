@@ -1,0 +1,87 @@
+"""Detectors in the loop of a batch: fed each step with the observation and the torque the
+controller commanded from it, scored against the env's fault labels when an episode ends.
+
+:class:`Diagnosis` serves :func:`evaluate.running.lockstep.run_batch`: the detectors of
+:mod:`agents.detectors` batched over the batch's arms (a detector sees only what the
+controller saw and commanded; the labels and the fault torque of ``info`` go to the record,
+never to it). Per arm it keeps the samples of the current episode, the detector's score,
+claimed kind and estimate and the labels, and turns them into the episode's FDI record
+(:func:`evaluate.scoring.fdi.episode_fdi`) and threshold sweep
+(:func:`evaluate.scoring.fdi.sweep_episode`) when the episode ends. Memory: about
+40 bytes per joint-sample of three detectors, 1 MB per arm of a 10 s episode at 1 ms, so an
+FDI study runs in batches of :data:`DIAGNOSIS_BATCH_SIZE` arms.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+import agents.detectors  # noqa: F401  (registers the shipped detectors)
+from agents.detectors.registry import make
+from evaluate.scoring.fdi import episode_fdi, sweep_episode
+from puma_env.fault_labels import LABEL_KEYS
+from puma_env.scenario import PlantLimits
+from puma_env.typing import BoolArray, FloatArray
+
+__all__ = ["DIAGNOSIS_BATCH_SIZE", "Diagnosis"]
+
+#: Arms per batch of a study with detectors (about 130 MB of samples for 10 s episodes).
+DIAGNOSIS_BATCH_SIZE = 128
+
+
+class Diagnosis:
+    """The detectors ``names`` on ``num_arms`` arms of episodes of at most ``max_samples``
+    samples (steps + 1)."""
+
+    def __init__(self, names: Sequence[str], limits: PlantLimits, num_arms: int,
+                 max_samples: int) -> None:
+        self.names = tuple(names)
+        self.dt = limits.dt
+        self.detectors = {name: make(name, limits=limits, num_arms=num_arms)
+                          for name in self.names}
+        shape = (num_arms, max_samples, 3)
+        self._alarm = {name: np.zeros(shape, bool) for name in self.names}
+        self._score = {name: np.zeros(shape, np.float32) for name in self.names}
+        self._kind = {name: np.zeros(shape, np.int8) for name in self.names}
+        self._estimate = {name: np.zeros(shape, np.float32) for name in self.names}
+        self._labels = {key: np.zeros(shape, np.int8) for key in LABEL_KEYS}
+        self._fault_torque = np.zeros(shape, np.float32)
+        self._count = np.zeros(num_arms, dtype=np.intp)
+
+    def record(self, obs: FloatArray, torque: FloatArray, info: Mapping[str, Any],
+               running: BoolArray) -> None:
+        """One sample of every running arm: the detectors' update on the observation and the
+        torque commanded from it, beside the labels that came with the observation."""
+        rows = np.flatnonzero(running)
+        at = self._count[rows]
+        for name, detector in self.detectors.items():
+            out = detector.update(obs, torque)
+            self._alarm[name][rows, at] = out.alarm[rows]
+            self._score[name][rows, at] = out.score[rows]
+            self._kind[name][rows, at] = out.kind[rows]
+            self._estimate[name][rows, at] = out.estimate[rows]
+        for key in LABEL_KEYS:
+            self._labels[key][rows, at] = info[key][rows]
+        self._fault_torque[rows, at] = info["fault_torque"][rows]
+        self._count[rows] += 1
+
+    def result(self, i: int) -> dict[str, dict[str, Any]] | None:
+        """Arm ``i``'s episode scored: detector name -> ``{"fdi": EpisodeFdi.to_dict(),
+        "sweep": sweep_episode(...)}``; None for fewer than two samples."""
+        n = int(self._count[i])
+        if n < 2:
+            return None
+        time = np.arange(n) * self.dt
+        labels = {key: self._labels[key][i, :n] for key in LABEL_KEYS}
+        fault_torque = self._fault_torque[i, :n].astype(np.float64)
+        scored = {}
+        for name in self.names:
+            score = self._score[name][i, :n].astype(np.float64)
+            record = episode_fdi(time, self._alarm[name][i, :n], self._kind[name][i, :n],
+                                 self._estimate[name][i, :n].astype(np.float64), labels,
+                                 fault_torque)
+            scored[name] = {"fdi": record.to_dict(), "sweep": sweep_episode(time, score, labels)}
+        return scored
