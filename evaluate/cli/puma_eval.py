@@ -11,6 +11,7 @@ Examples
     puma-eval --episodes 20 --workers 2            # Monte Carlo over scenarios.randomized
     puma-eval --controllers ctc,aft2ftsmc,aft1ftsmc --scenario my.json --duration 4
     puma-eval --suite ftc-v1 --gains default,tuned --out results/ftc-v1   # leaderboard
+    puma-eval --detectors momentum,cusum,torque --suite ftc-v1 --out docs/results/fdi  # FDI
 
 See ``docs/evaluation.md`` for the outputs and conventions, ``docs/leaderboard.md`` for the
 suites and their score. The options are resolved and checked in :mod:`evaluate.cli.eval_options`.
@@ -37,20 +38,26 @@ from evaluate.cli.eval_options import default_controllers
 from evaluate.reporting import matlab, summary, tables
 from evaluate.running import journal
 from evaluate.running.dispatch import StudyInterrupted, run_tasks
+from evaluate.running.diagnosis import DIAGNOSIS_BATCH_SIZE
 from evaluate.running.episode import EpisodeResult
 from evaluate.running.executors import add_executor_options, open_executor
+from evaluate.running.lockstep import DEFAULT_BATCH_SIZE
 from evaluate.scoring.metrics import METRICS
 from evaluate.studies import leaderboard, montecarlo
 from puma_env import jit, scenarios, suites
 from puma_env.scenario import Scenario
 
-__all__ = ["PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser", "main"]
+__all__ = ["DETECTOR_DRIVER", "PAPER_SCENARIOS", "PROPOSED", "TABLE_SUFFIXES", "build_parser",
+           "main"]
 
 #: The table's formats (``--format``) and the suffix of each one's file in ``--out DIR``.
 TABLE_SUFFIXES = {"markdown": "md", "csv": "csv", "json": "json", "latex": "tex"}
 PROPOSED = "aft2ftsmc"
 #: Named scenarios that are the paper's (its reading and the literal one) for --compare-paper.
 PAPER_SCENARIOS = ("paper", "paper-literal")
+#: The controller that drives the arm of an FDI study without --controllers (the detectors'
+#: thresholds were calibrated under it, tools/calibrate_detectors.py).
+DETECTOR_DRIVER = "pid_smc"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
                              "episodes.jsonl are not run again")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the run in --out DIR (its files are removed first)")
+    parser.add_argument(
+        "--detectors", metavar="LIST",
+        help="fault diagnosis: run these detectors (agents.detectors: momentum, cusum, torque) "
+             "in the loop of the first of --controllers (default pid_smc) on the scenario, "
+             "the --episodes or the --suite, and print their FDI table; --out DIR writes "
+             "fdi.md, fdi.json and the delay-vs-false-alarm figure (docs/fdi.md)")
     add_executor_options(parser, "batches of episodes")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress bar and no messages on stderr")
@@ -170,7 +183,8 @@ def _compile_notice(say: TextIO | None) -> Iterator[None]:
 
 
 def _compile_kernels(study: Sequence[tuple[Scenario, int]], controllers: Sequence[str],
-                     policy_kwargs: dict[str, dict[str, Any]], say: TextIO | None) -> None:
+                     policy_kwargs: dict[str, dict[str, Any]], say: TextIO | None,
+                     detectors: dict[str, tuple[str, ...]] | None = None) -> None:
     """Compile the numba kernels of the simulator and the controllers before the runs start.
 
     Runs every controller for two steps of the first scenario through :func:`run_tasks`, the
@@ -182,7 +196,7 @@ def _compile_kernels(study: Sequence[tuple[Scenario, int]], controllers: Sequenc
     probe = [(scenario.truncated(2.0 * scenario.dt), seed)]
     with _compile_notice(say):
         run_tasks(montecarlo.tasks(controllers, probe, policy_kwargs=policy_kwargs,
-                                   keep_trajectories=True))
+                                   keep_trajectories=not detectors, detectors=detectors))
 
 
 def _record(argv: Sequence[str], args: argparse.Namespace, study: Sequence[tuple[Scenario, int]],
@@ -277,6 +291,8 @@ def _main(argv: Sequence[str] | None) -> int:
     if not metrics or set(metrics) - set(METRICS):
         parser.error(f"--metrics {args.metrics!r}: choose from {list(METRICS)} or 'all'")
     eval_options.check_arguments(args, parser, say)
+    if args.detectors is not None:
+        return _run_fdi(args, parser, argv, say)
     if args.suite is not None:
         return _run_suite(args, parser, argv, say)
     figures = args.out is not None if args.figures is None else args.figures
@@ -330,7 +346,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.ArgumentParser,
-               argv: Sequence[str]) -> tuple[list[EpisodeResult], float, str | None, int]:
+               argv: Sequence[str], batch_size: int = DEFAULT_BATCH_SIZE
+               ) -> tuple[list[EpisodeResult], float, str | None, int]:
     """Claim ``--out DIR`` (its journal), run the tasks; returns the results (those finished,
     if interrupted), the wall time, what was interrupted (or None) and the exit status."""
     claimed = None
@@ -345,7 +362,7 @@ def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.
         with open_executor(args.executor, args.scheduler, args.workers,
                            "puma-eval") as executor:
             results = run_tasks(tasks, workers=args.workers, progress=not args.quiet,
-                                executor=executor, journal=claimed)
+                                executor=executor, journal=claimed, batch_size=batch_size)
     except StudyInterrupted as stop:
         results = [r for r in stop.results if r is not None]
         print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
@@ -398,4 +415,70 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
             quiet=args.quiet)
     _say_done(say, args, f"{len(rows)} row(s) x {len(episodes)} episode(s) of {suite.name}",
               wall_time)
+    return status
+
+
+def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
+             say: TextIO | None) -> int:
+    """``--detectors LIST``: the detectors in the loop of one controller (the first of
+    ``--controllers``, else :data:`DETECTOR_DRIVER`) on the scenario, the Monte Carlo
+    scenarios or the suite; prints the FDI table (:mod:`evaluate.reporting.fdi`), and with
+    ``--out DIR`` writes ``fdi.md``, ``fdi.json`` and the figure. The same streaming, resume
+    and executors as every study; an interrupted run writes no table (``--resume``)."""
+    import agents.detectors  # noqa: F401  (registers the shipped detectors)
+    from agents.detectors.registry import _DETECTORS, available
+    from evaluate.reporting import fdi
+
+    names = eval_options.split(args.detectors)
+    unknown = [n for n in names if n not in available()]
+    if not names or unknown:
+        parser.error(f"--detectors {args.detectors!r}: choose from {available()}")
+    if args.suite is not None:
+        study = [(s, seed) for _, s, seed in suites.load(args.suite).episodes()]
+        label = args.suite
+    elif args.episodes is not None:
+        if args.scenario is not None:
+            parser.error("--episodes draws its scenarios from scenarios.randomized; "
+                         "leave out --scenario")
+        study = montecarlo.sample_scenarios(args.seed, args.episodes)
+        label = "randomized"
+    else:
+        scenario = eval_options.load_scenario(args.scenario or "paper", parser)
+        study, label = [(scenario, args.seed)], scenario.name
+    if args.duration is not None:
+        study = [(s.truncated(args.duration), seed) for s, seed in study]
+    named = eval_options.split(args.controllers) if args.controllers else [DETECTOR_DRIVER]
+    driver = named[0]
+    if driver not in agents.registry.available():
+        parser.error(f"unknown controller {driver!r}; registered: {agents.registry.available()}")
+    gains, _, _ = eval_options.gain_kwargs(args.gains, args.overrides, parser, [driver], say)
+    watching = {driver: tuple(names)}
+    _compile_kernels(study, [driver], gains, say, detectors=watching)
+    tasks = montecarlo.tasks([driver], study, policy_kwargs=gains, imports=args.imports,
+                             detectors=watching)
+    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv,
+                                                         batch_size=DIAGNOSIS_BATCH_SIZE)
+    if interrupted is not None:
+        return status
+    records = {n: [r.fdi[n] for r in results if r.fdi is not None] for n in names}
+    if not all(records.values()):
+        parser.error("no episode gave an FDI record (every run failed at its start)")
+    labels = {n: getattr(_DETECTORS[n], "label", None) or n for n in names}
+    context = {"scenario": label, "controller": driver, "episodes": len(study),
+               "command": shlex.join(["puma-eval", *argv]),
+               "statuses": {s: sum(r.status == s for r in results)
+                            for s in ("ok", "diverged", "failed")},
+               "wall_time_s": round(wall_time, 1)}
+    document = fdi.fdi_document(records, labels, context)
+    text = fdi.fdi_markdown(document)
+    as_json = json.dumps(document, indent=1, allow_nan=False) + "\n"
+    print(as_json if args.format == "json" else text, end="")
+    if args.out is not None:
+        writers: dict[str, Callable[[Path], None]] = {
+            "fdi.md": lambda path: path.write_text(text, encoding="utf-8"),
+            "fdi.json": lambda path: path.write_text(as_json, encoding="utf-8")}
+        if args.figures is not False:
+            writers[fdi.FDI_FIGURE] = partial(fdi.save_curve_figure, document)
+        journal.write_files(args.out, writers, quiet=args.quiet)
+    _say_done(say, args, f"{', '.join(names)} on {driver} x {len(study)} episode(s)", wall_time)
     return status

@@ -75,9 +75,12 @@ class StudyInterrupted(Exception):
 
 def task_key(task: EpisodeTask) -> str:
     """What identifies a task in a journal: controller, policy arguments, episode, seed and
-    scenario (two studies with the same key ran the same episode)."""
-    return json.dumps([task.controller, task.policy_kwargs, task.episode, task.seed,
-                       task.scenario.to_dict()], sort_keys=True, default=str)
+    scenario, and its detectors where it has some (two studies with the same key ran the same
+    episode)."""
+    key = [task.controller, task.policy_kwargs, task.episode, task.seed, task.scenario.to_dict()]
+    if task.detectors:
+        key.append(list(task.detectors))
+    return json.dumps(key, sort_keys=True, default=str)
 
 
 def read_journal(path: str | os.PathLike[str]) -> dict[str, EpisodeResult]:

@@ -42,7 +42,8 @@ JOURNAL = "episodes.jsonl"
 #: Everything a run writes into its directory (files and folders), removed by --overwrite.
 RUN_OUTPUTS = (RUN_FILE, JOURNAL, "table.md", "table.csv", "table.json", "table.tex",
                "table.mat", "compare_paper.md", "record.json", "trajectories", "figures",
-               "leaderboard.json", "leaderboard.md")
+               "leaderboard.json", "leaderboard.md", "fdi.md", "fdi.json",
+               "fdi_delay_vs_false_alarms.png")
 VERSIONED_PACKAGES = ("puma-faulty", "numpy", "scipy", "gymnasium", "matplotlib", "tqdm",
                       "numba", "pin", "stable-baselines3", "torch", "distributed")
 

@@ -60,7 +60,8 @@ def sample_scenarios(seed: int, n: int,
 
 def tasks(controllers: Sequence[str], study: Sequence[tuple[Scenario, int]], *,
           policy_kwargs: dict[str, dict[str, Any]] | None = None,
-          keep_trajectories: bool = False, imports: Sequence[str] = ()) -> list[EpisodeTask]:
+          keep_trajectories: bool = False, imports: Sequence[str] = (),
+          detectors: dict[str, tuple[str, ...]] | None = None) -> list[EpisodeTask]:
     """Every controller on every (scenario, seed) of a study, episode by episode.
 
     Parameters
@@ -75,11 +76,14 @@ def tasks(controllers: Sequence[str], study: Sequence[tuple[Scenario, int]], *,
         Keep each episode's trajectory in its result.
     imports : sequence of str
         Plugin modules or files that register the controllers (``puma-eval --import``).
+    detectors : dict, optional
+        Controller name -> the detectors riding on its episodes (``puma-eval --detectors``).
     """
     kwargs = policy_kwargs or {}
+    watching = detectors or {}
     return [EpisodeTask(controller=name, scenario=scenario, seed=seed, episode=i,
                         policy_kwargs=kwargs.get(name, {}), keep_trajectory=keep_trajectories,
-                        imports=tuple(imports))
+                        imports=tuple(imports), detectors=tuple(watching.get(name, ())))
             for i, (scenario, seed) in enumerate(study) for name in controllers]
 
 

@@ -1,0 +1,100 @@
+"""The FDI study's outputs: the table of the detectors (markdown, JSON) and the figure of their
+detection delay against their false-alarm rate over a threshold sweep.
+
+Pure functions of the episodes' FDI records (:class:`evaluate.scoring.fdi.EpisodeFdi`, their
+sweeps) and of the summaries and curves :mod:`evaluate.scoring.fdi` computes from them; the
+figure is drawn with matplotlib's object API (no ``pyplot``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from evaluate.reporting.figures import DPI
+from evaluate.scoring.fdi import FDI_METRICS, EpisodeFdi, fdi_summary, sweep_curve
+
+__all__ = ["FDI_FIGURE", "curve_figure", "fdi_document", "fdi_markdown", "save_curve_figure"]
+
+#: The figure's file name.
+FDI_FIGURE = "fdi_delay_vs_false_alarms.png"
+
+
+def fdi_document(records: Mapping[str, Sequence[Mapping[str, Any]]], labels: Mapping[str, str],
+                 context: Mapping[str, Any]) -> dict[str, Any]:
+    """The FDI study as one JSON-ready document: per detector its summary
+    (:func:`evaluate.scoring.fdi.fdi_summary`) and sweep curve
+    (:func:`evaluate.scoring.fdi.sweep_curve`), from each episode's ``{"fdi", "sweep"}``
+    record (:meth:`evaluate.running.diagnosis.Diagnosis.result`)."""
+    detectors = {}
+    for name, episodes in records.items():
+        fdi = [EpisodeFdi.from_dict(e["fdi"]) for e in episodes]
+        detectors[name] = {"label": labels.get(name, name), "summary": fdi_summary(fdi),
+                           "curve": sweep_curve([e["sweep"] for e in episodes]),
+                           "events": sum(len(e.events) for e in fdi),
+                           "fault_free_time_s": sum(e.fault_free_time for e in fdi)}
+    return {**context, "metrics": {k: {"unit": u, "definition": d}
+                                   for k, (u, d) in FDI_METRICS.items()},
+            "detectors": detectors}
+
+
+def _cell(entry: Mapping[str, Any]) -> str:
+    if entry["mean"] is None:
+        return "--"
+    text = f"{entry['mean']:.3g}"
+    if entry["low"] is not None:
+        text += f" [{entry['low']:.3g}, {entry['high']:.3g}]"
+    return text
+
+
+def fdi_markdown(document: Mapping[str, Any]) -> str:
+    """The FDI table of :func:`fdi_document` in markdown: one row per detector, each metric's
+    mean over episodes with its 95 % bootstrap interval."""
+    header = (f"FDI table (scenario {document.get('scenario')}, controller "
+              f"{document.get('controller')}, {document.get('episodes')} episodes). Mean over "
+              "episodes [95 % bootstrap interval].\n\n")
+    names = list(FDI_METRICS)
+    lines = ["| Detector | " + " | ".join(f"{n.replace('_', ' ')} ({FDI_METRICS[n][0]})"
+                                            for n in names) + " | events | fault-free s |",
+             "| --- | " + " | ".join("---:" for _ in names) + " | ---: | ---: |"]
+    for entry in document["detectors"].values():
+        cells = [_cell(entry["summary"][n]) for n in names]
+        lines.append(f"| {entry['label']} | " + " | ".join(cells)
+                     + f" | {entry['events']} | {entry['fault_free_time_s']:.0f} |")
+    notes = "\n".join(f"- {n.replace('_', ' ')}: {d}." for n, (_, d) in FDI_METRICS.items())
+    return header + "\n".join(lines) + "\n\n" + notes + "\n"
+
+
+def curve_figure(document: Mapping[str, Any]) -> Figure:
+    """Detection delay (s) against false-alarm rate (1/s) of every detector as its threshold
+    is scaled from 0.25 to 4 times the shipped one (the shipped threshold marked)."""
+    figure = Figure(figsize=(6.4, 4.4))
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    for entry in document["detectors"].values():
+        curve = entry["curve"]
+        points = [(r, d) for r, d in zip(curve["false_alarm_rate"], curve["detection_delay"])
+                  if d == d]  # scales with no detection have no delay
+        if not points:
+            continue
+        line, = ax.plot(*zip(*points), marker=".", label=entry["label"])
+        shipped = curve["scales"].index(min(curve["scales"], key=lambda s: abs(s - 1.0)))
+        ax.plot(curve["false_alarm_rate"][shipped], curve["detection_delay"][shipped],
+                marker="o", markersize=9, fillstyle="none", color=line.get_color())
+    ax.set_xscale("symlog", linthresh=1e-3)
+    ax.set_xlabel("false alarms per fault-free second (1/s)")
+    ax.set_ylabel("mean detection delay (s)")
+    ax.set_title("Threshold sweep, 0.25-4 x shipped (circle: shipped)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    figure.tight_layout()
+    return figure
+
+
+def save_curve_figure(document: Mapping[str, Any], path: Path) -> None:
+    """Write :func:`curve_figure` as PNG."""
+    curve_figure(document).savefig(path, dpi=DPI)
