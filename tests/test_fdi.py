@@ -8,6 +8,7 @@ import pytest
 
 from evaluate.running.episode import run_episode
 from puma_env import scenarios
+from evaluate.scoring.fdi import EpisodeFdi
 from puma_env.env import PumaFaultyEnv
 from puma_env.fault_labels import LABEL_KEYS, kind_name, scenario_labels
 from puma_env.faults import FAULT_KINDS
@@ -129,3 +130,120 @@ def test_labels_refuse_bad_input_with_a_clear_message():
         scenario_labels({"faults": []}, 0.0, 0.0)
     with pytest.raises(ValueError, match="no actuator fault kind code"):
         kind_name(9)
+
+
+# --- the metrics on analytic alarm sequences ------------------------------------------------
+
+RATE = 100  # samples per second of the analytic records
+T = np.arange(5 * RATE) / RATE  # 5 s
+
+
+def _mask(start: float, stop: float, joint: int) -> np.ndarray:
+    """(T, 3) bools: True on ``joint`` (1-3) for start <= t < stop."""
+    mask = np.zeros((T.size, 3), dtype=bool)
+    mask[(T >= start - 1e-9) & (T < stop - 1e-9), joint - 1] = True
+    return mask
+
+
+def _labels() -> dict[str, np.ndarray]:
+    """An actuator bias on joint 2 over [1, 2) s and a sensor bias on joint 3 over [3, 3.5) s."""
+    actuator, sensor = _mask(1.0, 2.0, 2), _mask(3.0, 3.5, 3)
+    return {"actuator_fault_active": actuator, "actuator_fault_kind": actuator * 1,
+            "sensor_fault_active": sensor, "sensor_fault_kind": sensor * 2}
+
+
+def test_episode_fdi_gives_the_hand_computed_delays_false_alarms_and_error():
+    from evaluate.scoring.fdi import episode_fdi
+
+    labels = _labels()
+    alarm = (_mask(1.2, 2.3, 2) | _mask(1.1, 1.15, 1) | _mask(3.3, 3.6, 3)
+             | _mask(0.5, 0.6, 1) | _mask(4.5, 4.7, 1) | _mask(4.6, 4.65, 2))
+    kind = alarm * 1
+    kind[_mask(3.4, 3.6, 3)] = 2  # the sensor claimed from 3.4 s
+    fault_torque = 20.0 * labels["actuator_fault_active"]
+    estimate = fault_torque + 3.0 * labels["actuator_fault_active"]  # 3 N m off while active
+    record = episode_fdi(T, alarm, kind, estimate, labels, fault_torque)
+    actuator, sensor = record.events
+    assert (actuator.joint, actuator.family, actuator.kind) == (2, "actuator", "bias")
+    assert (sensor.joint, sensor.family, sensor.kind) == (3, "sensor", "bias")
+    assert actuator.onset == pytest.approx(1.0) and actuator.end == pytest.approx(2.0)
+    assert actuator.detection_delay == pytest.approx(0.1)  # joint 1 at 1.1 s
+    assert actuator.isolation_delay == pytest.approx(0.2)  # joint 2 at 1.2 s
+    assert actuator.kind_isolation_delay == pytest.approx(0.2)
+    assert actuator.estimation_rms == pytest.approx(3.0)
+    assert sensor.detection_delay == pytest.approx(0.3)
+    assert sensor.isolation_delay == pytest.approx(0.3)
+    assert sensor.kind_isolation_delay == pytest.approx(0.4)
+    assert sensor.estimation_rms is None
+    # Windows [1, 2.5) and [3, 4): 2.5 fault-free seconds with three alarm onsets in them.
+    assert record.fault_free_time == pytest.approx(2.5)
+    assert record.false_alarms == 3
+    values = record.values()
+    assert values["false_alarm_rate"] == pytest.approx(1.2)
+    assert values["detection_delay"] == pytest.approx(0.2)
+    assert values["missed_fraction"] == 0.0
+    assert record.values("sensor")["kind_isolation_delay"] == pytest.approx(0.4)
+    assert EpisodeFdi.from_dict(record.to_dict()) == record
+
+
+def test_a_fault_without_an_alarm_in_its_window_is_missed():
+    from evaluate.scoring.fdi import episode_fdi
+
+    labels = _labels()
+    late = _mask(2.6, 2.7, 2)  # after the bias's window [1, 2.5): a false alarm, not a detection
+    zeros = np.zeros((T.size, 3))
+    record = episode_fdi(T, late, late * 1, zeros, labels, zeros)
+    assert all(e.detection_delay is None for e in record.events)
+    assert record.values()["missed_fraction"] == 1.0
+    assert record.false_alarms == 1
+
+
+def test_the_threshold_sweep_and_its_curve_on_an_analytic_score():
+    from evaluate.scoring.fdi import sweep_curve, sweep_episode
+
+    labels = _labels()
+    score = 2.0 * _mask(1.5, 2.0, 2) + 0.5 * _mask(0.2, 0.3, 1)  # a 0.5 blip at 0.2 s
+    sweep = sweep_episode(T, score, labels, scales=(0.25, 1.0, 3.0))
+    assert sweep["false_alarms"] == [1, 0, 0]
+    assert sweep["fault_free_time"] == pytest.approx(2.5)
+    assert sweep["delays"][1][0] == pytest.approx(0.5) and sweep["delays"][1][1] is None
+    assert sweep["delays"][2] == [None, None]
+    curve = sweep_curve([sweep, sweep])
+    assert curve["false_alarm_rate"] == pytest.approx([0.4, 0.0, 0.0])
+    assert curve["detection_delay"][:2] == pytest.approx([0.5, 0.5])
+    assert np.isnan(curve["detection_delay"][2])
+    assert curve["missed_fraction"] == pytest.approx([0.5, 0.5, 1.0])
+
+
+def test_the_summary_is_the_mean_over_episodes_with_a_bootstrap_interval():
+    from evaluate.scoring.fdi import FaultEvent, fdi_summary
+
+    def episode(delay):
+        event = FaultEvent(1, "actuator", "bias", 1.0, 2.0, delay, delay, delay, 1.0)
+        return EpisodeFdi((event,), 1, 4.0)
+
+    summary = fdi_summary([episode(d) for d in (0.1, 0.2, 0.3, 0.6)], n_resamples=999)
+    delay = summary["detection_delay"]
+    assert delay["mean"] == pytest.approx(0.3) and delay["n"] == 4
+    assert delay["low"] < 0.3 < delay["high"]
+    assert summary["false_alarm_rate"]["mean"] == pytest.approx(0.25)
+    assert summary["missed_fraction"]["mean"] == 0.0
+    with pytest.raises(ValueError, match="family must be"):
+        episode(0.1).values("both")
+
+
+def test_puma_eval_detectors_prints_the_fdi_table_and_writes_its_files(tmp_path, capsys):
+    from evaluate.cli import puma_eval
+    from evaluate.reporting.fdi import FDI_FIGURE
+
+    out = tmp_path / "fdi"
+    status = puma_eval.main(["--detectors", "momentum,cusum", "--duration", "2.5", "--out",
+                             str(out), "--quiet"])
+    assert status == 0
+    text = capsys.readouterr().out
+    assert "controller pid_smc" in text and "| Momentum + CUSUM | actuator |" in text
+    assert {"fdi.md", "fdi.json", FDI_FIGURE, "episodes.jsonl"} <= {p.name for p in out.iterdir()}
+    with pytest.raises(SystemExit) as exit_info:
+        puma_eval.main(["--detectors", "nope", "--quiet"])
+    assert exit_info.value.code == 2
+    assert "choose from ['momentum', 'cusum', 'torque']" in capsys.readouterr().err

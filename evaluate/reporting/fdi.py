@@ -16,12 +16,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from evaluate.reporting.figures import DPI
-from evaluate.scoring.fdi import FDI_METRICS, EpisodeFdi, fdi_summary, sweep_curve
+from evaluate.scoring.fdi import (ACTUATOR_FAMILY, FDI_METRICS, SENSOR_FAMILY, EpisodeFdi,
+                                  fdi_summary, sweep_curve)
 
-__all__ = ["FDI_FIGURE", "curve_figure", "fdi_document", "fdi_markdown", "save_curve_figure"]
+__all__ = ["FAMILIES", "FDI_FIGURE", "curve_figure", "fdi_document", "fdi_markdown", "save_curve_figure"]
 
 #: The figure's file name.
 FDI_FIGURE = "fdi_delay_vs_false_alarms.png"
+#: The rows of each detector: every event, then the actuator and the sensor faults alone.
+FAMILIES = (None, ACTUATOR_FAMILY, SENSOR_FAMILY)
 
 
 def fdi_document(records: Mapping[str, Sequence[Mapping[str, Any]]], labels: Mapping[str, str],
@@ -33,7 +36,9 @@ def fdi_document(records: Mapping[str, Sequence[Mapping[str, Any]]], labels: Map
     detectors = {}
     for name, episodes in records.items():
         fdi = [EpisodeFdi.from_dict(e["fdi"]) for e in episodes]
-        detectors[name] = {"label": labels.get(name, name), "summary": fdi_summary(fdi),
+        detectors[name] = {"label": labels.get(name, name),
+                           "summary": {family or "all": fdi_summary(fdi, family=family)
+                                       for family in FAMILIES},
                            "curve": sweep_curve([e["sweep"] for e in episodes]),
                            "events": sum(len(e.events) for e in fdi),
                            "fault_free_time_s": sum(e.fault_free_time for e in fdi)}
@@ -58,13 +63,16 @@ def fdi_markdown(document: Mapping[str, Any]) -> str:
               f"{document.get('controller')}, {document.get('episodes')} episodes). Mean over "
               "episodes [95 % bootstrap interval].\n\n")
     names = list(FDI_METRICS)
-    lines = ["| Detector | " + " | ".join(f"{n.replace('_', ' ')} ({FDI_METRICS[n][0]})"
-                                            for n in names) + " | events | fault-free s |",
-             "| --- | " + " | ".join("---:" for _ in names) + " | ---: | ---: |"]
+    lines = ["| Detector | faults | " + " | ".join(f"{n.replace('_', ' ')} ({FDI_METRICS[n][0]})"
+                                                   for n in names) + " |",
+             "| --- | --- | " + " | ".join("---:" for _ in names) + " |"]
     for entry in document["detectors"].values():
-        cells = [_cell(entry["summary"][n]) for n in names]
-        lines.append(f"| {entry['label']} | " + " | ".join(cells)
-                     + f" | {entry['events']} | {entry['fault_free_time_s']:.0f} |")
+        for family, summary in entry["summary"].items():
+            cells = [_cell(summary[n]) for n in names]
+            lines.append(f"| {entry['label']} | {family} | " + " | ".join(cells) + " |")
+    totals = next(iter(document["detectors"].values()))
+    header += (f"{totals['events']} fault events; {totals['fault_free_time_s']:.0f} fault-free "
+               "seconds. The false-alarm rate is the same in the three rows of a detector.\n\n")
     notes = "\n".join(f"- {n.replace('_', ' ')}: {d}." for n, (_, d) in FDI_METRICS.items())
     return header + "\n".join(lines) + "\n\n" + notes + "\n"
 

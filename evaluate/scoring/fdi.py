@@ -105,13 +105,17 @@ class EpisodeFdi:
         return cls(tuple(FaultEvent(**e) for e in data["events"]), int(data["false_alarms"]),
                    float(data["fault_free_time"]))
 
-    def values(self) -> dict[str, float]:
-        """The episode's value of each of :data:`FDI_METRICS` (NaN where it has none)."""
+    def values(self, family: str | None = None) -> dict[str, float]:
+        """The episode's value of each of :data:`FDI_METRICS` (NaN where it has none), over
+        its events of ``family`` (``"actuator"``, ``"sensor"``; None: all)."""
         def mean(name: str, events: Sequence[FaultEvent]) -> float:
             found = [getattr(e, name) for e in events if getattr(e, name) is not None]
             return float(np.mean(found)) if found else float("nan")
 
-        events = self.events
+        if family not in (None, ACTUATOR_FAMILY, SENSOR_FAMILY):
+            raise ValueError(f"family must be None, {ACTUATOR_FAMILY!r} or {SENSOR_FAMILY!r}, "
+                             f"got {family!r}")
+        events = [e for e in self.events if family is None or e.family == family]
         return {"detection_delay": mean("detection_delay", events),
                 "isolation_delay": mean("isolation_delay", events),
                 "kind_isolation_delay": mean("kind_isolation_delay", events),
@@ -282,11 +286,13 @@ def sweep_curve(sweeps: Sequence[Mapping[str, Any]]) -> dict[str, list[float]]:
             "missed_fraction": missed}
 
 
-def fdi_summary(episodes: Sequence[EpisodeFdi], *, confidence: float = 0.95,
-                n_resamples: int = 9999, seed: int = 0) -> dict[str, dict[str, Any]]:
+def fdi_summary(episodes: Sequence[EpisodeFdi], *, family: str | None = None,
+                confidence: float = 0.95, n_resamples: int = 9999,
+                seed: int = 0) -> dict[str, dict[str, Any]]:
     """Each of :data:`FDI_METRICS` over episodes: the mean of the per-episode values (the
-    episodes that have one), their number and a bootstrap interval of the mean, episodes
-    resampled jointly for every metric (:func:`evaluate.scoring.bootstrap.bootstrap_ci`).
+    episodes that have one; events of ``family`` only, if given), their number and a
+    bootstrap interval of the mean, episodes resampled jointly for every metric
+    (:func:`evaluate.scoring.bootstrap.bootstrap_ci`).
 
     Returns
     -------
@@ -295,7 +301,8 @@ def fdi_summary(episodes: Sequence[EpisodeFdi], *, confidence: float = 0.95,
     """
     if not episodes:
         raise ValueError("fdi_summary needs at least one episode")
-    table = np.array([[e.values()[m] for m in FDI_METRICS] for e in episodes], dtype=float)
+    table = np.array([[e.values(family)[m] for m in FDI_METRICS] for e in episodes],
+                     dtype=float)
     intervals: list[Interval] = bootstrap_ci(table, confidence=confidence,
                                              n_resamples=n_resamples, seed=seed)
     summary = {}
