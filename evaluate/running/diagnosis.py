@@ -42,7 +42,7 @@ class Diagnosis:
         self.dt = limits.dt
         self.detectors = {name: make(name, limits=limits, num_arms=num_arms)
                           for name in self.names}
-        shape = (num_arms, max_samples, 3)
+        shape = (max_samples, num_arms, 3)  # time-major: a step's samples are contiguous
         self._alarm = {name: np.zeros(shape, bool) for name in self.names}
         self._score = {name: np.zeros(shape, np.float32) for name in self.names}
         self._kind = {name: np.zeros(shape, np.int8) for name in self.names}
@@ -50,23 +50,33 @@ class Diagnosis:
         self._labels = {key: np.zeros(shape, np.int8) for key in LABEL_KEYS}
         self._fault_torque = np.zeros(shape, np.float32)
         self._count = np.zeros(num_arms, dtype=np.intp)
+        self._step = 0
 
     def record(self, obs: FloatArray, torque: FloatArray, info: Mapping[str, Any],
                running: BoolArray) -> None:
         """One sample of every running arm: the detectors' update on the observation and the
-        torque commanded from it, beside the labels that came with the observation."""
-        rows = np.flatnonzero(running)
-        at = self._count[rows]
+        torque commanded from it, beside the labels that came with the observation.
+
+        The arms of a batch start together and a finished one is not recorded again, so the
+        running arms are all at sample ``self._step``.
+        """
+        k = self._step
+        rows = slice(None) if running.all() else np.flatnonzero(running)
+
+        def put(table: np.ndarray, values: np.ndarray) -> None:
+            table[k, rows] = values[rows]
+
         for name, detector in self.detectors.items():
             out = detector.update(obs, torque)
-            self._alarm[name][rows, at] = out.alarm[rows]
-            self._score[name][rows, at] = out.score[rows]
-            self._kind[name][rows, at] = out.kind[rows]
-            self._estimate[name][rows, at] = out.estimate[rows]
+            put(self._alarm[name], out.alarm)
+            put(self._score[name], out.score)
+            put(self._kind[name], out.kind)
+            put(self._estimate[name], out.estimate)
         for key in LABEL_KEYS:
-            self._labels[key][rows, at] = info[key][rows]
-        self._fault_torque[rows, at] = info["fault_torque"][rows]
+            put(self._labels[key], info[key])
+        put(self._fault_torque, info["fault_torque"])
         self._count[rows] += 1
+        self._step += 1
 
     def result(self, i: int) -> dict[str, dict[str, Any]] | None:
         """Arm ``i``'s episode scored: detector name -> ``{"fdi": EpisodeFdi.to_dict(),
@@ -75,13 +85,13 @@ class Diagnosis:
         if n < 2:
             return None
         time = np.arange(n) * self.dt
-        labels = {key: self._labels[key][i, :n] for key in LABEL_KEYS}
-        fault_torque = self._fault_torque[i, :n].astype(np.float64)
+        labels = {key: self._labels[key][:n, i] for key in LABEL_KEYS}
+        fault_torque = self._fault_torque[:n, i].astype(np.float64)
         scored = {}
         for name in self.names:
-            score = self._score[name][i, :n].astype(np.float64)
-            record = episode_fdi(time, self._alarm[name][i, :n], self._kind[name][i, :n],
-                                 self._estimate[name][i, :n].astype(np.float64), labels,
+            score = self._score[name][:n, i].astype(np.float64)
+            record = episode_fdi(time, self._alarm[name][:n, i], self._kind[name][:n, i],
+                                 self._estimate[name][:n, i].astype(np.float64), labels,
                                  fault_torque)
             scored[name] = {"fdi": record.to_dict(), "sweep": sweep_episode(time, score, labels)}
         return scored

@@ -253,14 +253,18 @@ def sweep_episode(time: ArrayLike, score: ArrayLike, labels: Mapping[str, ArrayL
     events = fault_events(t, labels)
     masks, free = _windows(t, events, grace)
     dt = float(t[1] - t[0])
-    false_alarms, delays = [], []
-    for s in scales:
-        alarm = score > s
-        false_alarms.append(int(np.sum(_rising(alarm)[free])))
-        any_alarm = alarm.any(axis=1)
-        delays.append([_first(t, window & any_alarm, float(t[start]))
-                       for (_, _, _, start, _), window in zip(events, masks)])
-    return {"scales": list(scales), "false_alarms": false_alarms,
+    alarm = score[None] > np.asarray(scales, dtype=float)[:, None, None]  # (scales, T, 3)
+    rising = alarm.copy()
+    rising[:, 1:] &= ~alarm[:, :-1]
+    false_alarms = rising[:, free].sum(axis=(1, 2))
+    any_alarm = alarm.any(axis=2)  # (scales, T)
+    delays: list[list[float | None]] = [[] for _ in scales]
+    for (_, _, _, start, _), window in zip(events, masks):
+        hits = any_alarm & window
+        first = hits.argmax(axis=1)
+        for k, (hit, index) in enumerate(zip(hits.any(axis=1), first)):
+            delays[k].append(float(t[index] - t[start]) if hit else None)
+    return {"scales": list(scales), "false_alarms": [int(x) for x in false_alarms],
             "fault_free_time": float(np.sum(free)) * dt, "delays": delays}
 
 
