@@ -433,9 +433,11 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     unknown = [n for n in names if n not in available()]
     if not names or unknown:
         parser.error(f"--detectors {args.detectors!r}: choose from {available()}")
+    groups = None
     if args.suite is not None:
-        study = [(s, seed) for _, s, seed in suites.load(args.suite).episodes()]
-        label = args.suite
+        episodes = suites.load(args.suite).episodes()
+        study = [(s, seed) for _, s, seed in episodes]
+        label, groups = args.suite, [family for family, _, _ in episodes]
     elif args.episodes is not None:
         if args.scenario is not None:
             parser.error("--episodes draws its scenarios from scenarios.randomized; "
@@ -461,6 +463,8 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     if interrupted is not None:
         return status
     records = {n: [r.fdi[n] for r in results if r.fdi is not None] for n in names}
+    if groups is not None:
+        groups = [groups[r.episode] for r in results if r.fdi is not None]
     if not all(records.values()):
         parser.error("no episode gave an FDI record (every run failed at its start)")
     labels = {n: getattr(_DETECTORS[n], "label", None) or n for n in names}
@@ -469,7 +473,7 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
                "statuses": {s: sum(r.status == s for r in results)
                             for s in ("ok", "diverged", "failed")},
                "wall_time_s": round(wall_time, 1)}
-    document = fdi.fdi_document(records, labels, context)
+    document = fdi.fdi_document(records, labels, context, groups)
     text = fdi.fdi_markdown(document)
     as_json = json.dumps(document, indent=1, allow_nan=False) + "\n"
     print(as_json if args.format == "json" else text, end="")

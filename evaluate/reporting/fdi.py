@@ -28,19 +28,34 @@ FAMILIES = (None, ACTUATOR_FAMILY, SENSOR_FAMILY)
 
 
 def fdi_document(records: Mapping[str, Sequence[Mapping[str, Any]]], labels: Mapping[str, str],
-                 context: Mapping[str, Any]) -> dict[str, Any]:
+                 context: Mapping[str, Any],
+                 groups: Sequence[str] | None = None) -> dict[str, Any]:
     """The FDI study as one JSON-ready document: per detector its summary
     (:func:`evaluate.scoring.fdi.fdi_summary`) and sweep curve
     (:func:`evaluate.scoring.fdi.sweep_curve`), from each episode's ``{"fdi", "sweep"}``
-    record (:meth:`evaluate.running.diagnosis.Diagnosis.result`)."""
+    record (:meth:`evaluate.running.diagnosis.Diagnosis.result`); the missed events of each
+    fault kind (``[missed, events]``) and, with ``groups`` (one name per episode: a suite's
+    families), the false alarms and fault-free seconds of each group."""
     detectors = {}
     for name, episodes in records.items():
         fdi = [EpisodeFdi.from_dict(e["fdi"]) for e in episodes]
+        missed: dict[str, list[int]] = {}
+        for event in (e for record in fdi for e in record.events):
+            counts = missed.setdefault(f"{event.family}/{event.kind}", [0, 0])
+            counts[0] += event.detection_delay is None
+            counts[1] += 1
+        by_group: dict[str, list[float]] = {}
+        for group, record in zip(groups or (), fdi):
+            entry = by_group.setdefault(group, [0, 0.0])
+            entry[0] += record.false_alarms
+            entry[1] += record.fault_free_time
         detectors[name] = {"label": labels.get(name, name),
                            "summary": {family or "all": fdi_summary(fdi, family=family)
                                        for family in FAMILIES},
                            "curve": sweep_curve([e["sweep"] for e in episodes]),
                            "events": sum(len(e.events) for e in fdi),
+                           "missed_by_kind": missed,
+                           "false_alarms_by_group": by_group,
                            "fault_free_time_s": sum(e.fault_free_time for e in fdi)}
     return {**context, "metrics": {k: {"unit": u, "definition": d}
                                    for k, (u, d) in FDI_METRICS.items()},
