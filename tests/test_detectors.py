@@ -57,7 +57,7 @@ def test_a_bias_gives_the_momentum_residual_its_first_order_response():
     0.4 %), and the other joints' residuals stay under 0.5 % of F (the observer decouples)."""
     scenario = scenarios.nominal().replace(name="bias", duration=0.4, faults=(
         BiasFault(joint=2, onset=ONSET, magnitude=BIAS),))
-    obs, torque, infos = _rollout(scenario)
+    obs, torque, _ = _rollout(scenario)
     detector = make("momentum", backend="numpy")
     gain = MomentumParams().observer_gain[1]
     residual = np.array([detector.update(o, u).estimate for o, u in zip(obs, torque)])

@@ -29,7 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is installed
 
-import agents  # noqa: E402,F401
+import agents  # noqa: E402
 import agents.detectors  # noqa: E402,F401
 from agents.detectors.cusum import cusum_law  # noqa: E402
 from agents.detectors.registry import make  # noqa: E402

@@ -133,8 +133,8 @@ _KERNELS: dict[Callable, Callable] = {}
 def _rows(start, stop, obs, torque, state, params, dt, out):
     """Template of a kernel: the detector's update of every arm ``start <= i < stop``."""
     for i in range(start, stop):
-        update(obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4], obs[i, 5], torque[i],
-               state[i], params, dt, out[i])  # noqa: F821 (bound by _kernel)
+        update(obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4], obs[i, 5],  # noqa: F821
+               torque[i], state[i], params, dt, out[i])  # ``update``: bound by _kernel
 
 
 def _kernel(update: Callable, helpers: tuple[Callable, ...]) -> Callable:

@@ -425,7 +425,7 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     scenarios or the suite; prints the FDI table (:mod:`evaluate.reporting.fdi`), and with
     ``--out DIR`` writes ``fdi.md``, ``fdi.json`` and the figure. The same streaming, resume
     and executors as every study; an interrupted run writes no table (``--resume``)."""
-    import agents.detectors  # noqa: F401  (registers the shipped detectors)
+    import agents.detectors  # registers the shipped detectors
     from agents.detectors.registry import _DETECTORS, available
     from evaluate.reporting import fdi
 

@@ -8,6 +8,7 @@ figure is drawn with matplotlib's object API (no ``pyplot``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,8 @@ from evaluate.reporting.figures import DPI
 from evaluate.scoring.fdi import (ACTUATOR_FAMILY, FDI_METRICS, SENSOR_FAMILY, EpisodeFdi,
                                   fdi_summary, sweep_curve)
 
-__all__ = ["FAMILIES", "FDI_FIGURE", "curve_figure", "fdi_document", "fdi_markdown", "save_curve_figure"]
+__all__ = ["FAMILIES", "FDI_FIGURE", "curve_figure", "fdi_document", "fdi_markdown",
+           "save_curve_figure"]
 
 #: The figure's file name.
 FDI_FIGURE = "fdi_delay_vs_false_alarms.png"
@@ -101,7 +103,7 @@ def curve_figure(document: Mapping[str, Any]) -> Figure:
     for entry in document["detectors"].values():
         curve = entry["curve"]
         points = [(r, d) for r, d in zip(curve["false_alarm_rate"], curve["detection_delay"])
-                  if d == d]  # scales with no detection have no delay
+                  if not math.isnan(d)]  # scales with no detection have no delay
         if not points:
             continue
         line, = ax.plot(*zip(*points), marker=".", label=entry["label"])
