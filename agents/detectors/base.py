@@ -34,7 +34,6 @@ from numpy.typing import ArrayLike
 
 from agents.controller import Controller, threads_for
 from agents.gains import PositiveJointGains
-from agents.law_kernels import _digest
 from puma_env import dynamics, validation
 from puma_env.jit import NUMBA_AVAILABLE, compile_functions, run_in_blocks
 from puma_env.observation import OBS_SIZE
@@ -142,6 +141,8 @@ def _kernel(update: Callable, helpers: tuple[Callable, ...]) -> Callable:
     calls and this module's functions re-bound to the compiled AKB terms and to each other,
     as :func:`puma_env.jit.compile_functions` re-binds a module's own functions."""
     import numba
+
+    from agents.law_kernels import _digest  # the controllers' digest of the inlined sources
 
     if update not in _KERNELS:
         model = {"mass": _COMPILED_MODEL["_akb_mass"], "coriolis": _COMPILED_MODEL["_akb_coriolis"],
