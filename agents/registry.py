@@ -49,8 +49,10 @@ def lookup(table: dict[str, Callable[..., Any]], name: str, what: str) -> Callab
     return table[name]
 
 
-#: Class decorator (or factory decorator) adding a policy to :func:`make` under ``name``.
-register = registrar(_REGISTRY, "policy")
+def register(name: str) -> Callable[[C], C]:
+    """Class decorator (or factory decorator) adding a policy to :func:`make` under ``name``
+    (into the registry's table as it is when called)."""
+    return registrar(_REGISTRY, "policy")(name)
 
 
 _PLUGINS: set[str] = set()

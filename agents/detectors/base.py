@@ -38,7 +38,7 @@ from puma_env import dynamics, validation
 from puma_env.jit import NUMBA_AVAILABLE, compile_functions, run_in_blocks
 from puma_env.observation import OBS_SIZE
 from puma_env.scenario import PlantLimits
-from puma_env.typing import BoolArray, FloatArray
+from puma_env.typing import BoolArray, FloatArray, Vector3
 
 __all__ = ["ACTUATOR", "BACKENDS", "CONSISTENCY_STATE", "KIND_NAMES", "SENSOR", "Detector",
            "DetectorOutput", "DetectorParams", "consistency_law", "joint_kind",
@@ -107,8 +107,8 @@ class DetectorParams(PositiveJointGains):
     :func:`consistency_law` (rad/s; 1.25 times its largest value on the fault-free
     calibration set, docs/fdi.md "Thresholds") and its hold (s); its own follow."""
 
-    consistency: tuple[float, float, float] = (0.3762, 0.3789, 0.4224)  # rad/s, calibrated
-    consistency_hold: tuple[float, float, float] = (0.05, 0.05, 0.05)  # s
+    consistency: Vector3 = (0.3762, 0.3789, 0.4224)  # rad/s, calibrated
+    consistency_hold: Vector3 = (0.05, 0.05, 0.05)  # s
 
 
 class DetectorOutput(NamedTuple):

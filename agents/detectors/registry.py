@@ -10,12 +10,19 @@ from typing import Any, Callable
 from agents.registry import lookup, registrar
 from puma_env.scenario import PlantLimits
 
-__all__ = ["available", "make", "register"]
+__all__ = ["available", "label_of", "make", "register"]
 
 _DETECTORS: dict[str, Callable[..., Any]] = {}
 
-#: Class decorator adding a :class:`agents.detectors.base.Detector` to :func:`make`.
-register = registrar(_DETECTORS, "detector")
+def register(name: str) -> Callable[[Any], Any]:
+    """Class decorator adding a :class:`agents.detectors.base.Detector` to :func:`make` under
+    ``name``."""
+    return registrar(_DETECTORS, "detector")(name)
+
+
+def label_of(name: str) -> str:
+    """The display name of the detector registered as ``name`` (its class's ``label``)."""
+    return getattr(lookup(_DETECTORS, name, "detector"), "label", None) or name
 
 
 def available() -> list[str]:

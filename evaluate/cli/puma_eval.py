@@ -426,7 +426,7 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     ``--out DIR`` writes ``fdi.md``, ``fdi.json`` and the figure. The same streaming, resume
     and executors as every study; an interrupted run writes no table (``--resume``)."""
     import agents.detectors  # registers the shipped detectors
-    from agents.detectors.registry import _DETECTORS, available
+    from agents.detectors.registry import available, label_of
     from evaluate.reporting import fdi
 
     names = eval_options.split(args.detectors)
@@ -467,7 +467,7 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
         groups = [groups[r.episode] for r in results if r.fdi is not None]
     if not all(records.values()):
         parser.error("no episode gave an FDI record (every run failed at its start)")
-    labels = {n: getattr(_DETECTORS[n], "label", None) or n for n in names}
+    labels = {n: label_of(n) for n in names}
     context = {"scenario": label, "controller": driver, "episodes": len(study),
                "command": shlex.join(["puma-eval", *argv]),
                "statuses": {s: sum(r.status == s for r in results)
