@@ -35,9 +35,13 @@ DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
 DEFAULT_DT = 1e-3
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
+#: Finest non-zero encoder resolution (rad per count): below it the count q / r of an angle
+#: of up to 4 pi overflows (5e-324 rad gives inf and a NaN rate).
+MIN_ENCODER_RESOLUTION = 1e-300
 
 __all__ = ["DEFAULT_DT", "DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG",
-           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "PlantLimits", "Scenario"]
+           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "MIN_ENCODER_RESOLUTION", "PlantLimits",
+           "Scenario"]
 
 
 @dataclass(frozen=True)
@@ -168,6 +172,12 @@ class Scenario:
                                 SENSOR_FAULT_KINDS, duration)
         resolution = validation.vector3("encoder_resolution", self.encoder_resolution, 0.0,
                                         MAX_ENCODER_RESOLUTION, unit="rad")
+        for j, r in enumerate(resolution):
+            if 0.0 < r < MIN_ENCODER_RESOLUTION:
+                raise validation.FieldError(
+                    f"encoder_resolution[{j}]", f"must be 0 (ideal) or at least "
+                    f"{MIN_ENCODER_RESOLUTION:g} rad, so that q / resolution stays finite, "
+                    f"got {r!r}")
         cutoff = None if self.velocity_filter_hz is None else validation.real(
             "velocity_filter_hz", self.velocity_filter_hz, 0.0, 0.5 / dt, open_low=True,
             unit="Hz", reason="up to the Nyquist frequency 1 / (2 dt)")

@@ -28,7 +28,8 @@ from puma_env.faults import FAULT_KINDS, BiasFault, IncipientBias, LossOfEffecti
 from puma_env.jit import NUMBA_AVAILABLE
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
-from puma_env.scenario import DT_RANGE, JOINT_RANGES_DEG, MAX_STEPS, Scenario
+from puma_env.scenario import (DT_RANGE, JOINT_RANGES_DEG, MAX_STEPS, MIN_ENCODER_RESOLUTION,
+                               Scenario)
 from puma_env.sensors import SENSOR_FAULT_KINDS, SensorNoise
 from puma_env.validation import FieldError
 from puma_env.vector_env import PumaFaultyVectorEnv
@@ -482,7 +483,8 @@ def valid_scenarios(draw):
         "sensor_noise": {"q_std": draw(reals(0.0, 4 * math.pi)),
                          "qd_std": draw(reals(0.0, 50.0))},
         "sensor_faults": sensor_faults,
-        "encoder_resolution": [draw(reals(0.0, 0.1)) for _ in range(3)],
+        "encoder_resolution": [draw(st.just(0.0) | reals(MIN_ENCODER_RESOLUTION, 0.1))
+                               for _ in range(3)],
         "velocity_filter_hz": draw(st.none() | reals(0.0, 0.5 / dt, exclude_min=True)),
         "measurement_delay_steps": draw(st.integers(0, 1000)),
         "actuator": {"time_constant": [draw(reals(0.0, 1.0)) for _ in range(3)],
@@ -508,3 +510,11 @@ def test_vector_env_arguments_are_checked_naming_the_field(kwargs, field):
 
     with pytest.raises(ValueError, match=re.escape(field)):
         PumaFaultyVectorEnv(**kwargs)
+
+
+def test_a_subnormal_encoder_resolution_is_refused():
+    """5e-324 rad overflows the count q / r to inf (a NaN rate): refused, naming the entry."""
+    with pytest.raises(ValueError, match=r"encoder_resolution\[2\] must be 0 \(ideal\) or at "
+                                         r"least 1e-300 rad"):
+        scenarios.nominal().replace(encoder_resolution=(0.0, 0.0, 5e-324))
+
