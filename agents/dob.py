@@ -46,7 +46,7 @@ class DOBGains(PositiveJointGains):
     pole at -50 rad/s, 2.5 times faster than the tracking loop, so the cancelled torque is
     current at the loop's bandwidth, and K_O dt = 0.05 keeps the discrete observer's lag
     small. On the fault-free nominal scenario the model is exact, the estimate stays at the
-    observer's integration error (1e-3 N m) and DOB tracks as CTC does: the defaults were
+    observer's integration error (under 1e-6 N m) and DOB tracks as CTC does: the defaults were
     checked there only (docs/controllers.md).
     """
 

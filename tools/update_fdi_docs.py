@@ -42,7 +42,7 @@ def main() -> int:
     text = DOC.read_text(encoding="utf-8")
     block = f"<!-- fdi:begin -->\n{table}<!-- fdi:end -->"
     DOC.write_text(re.sub(r"<!-- fdi:begin -->.*?<!-- fdi:end -->", lambda _: block, text,
-                          flags=re.S), encoding="utf-8")
+                          flags=re.DOTALL), encoding="utf-8")
     print(f"wrote {DOC.relative_to(ROOT)}, {KEPT.relative_to(ROOT)}/fdi.json and "
           f"docs/figures/{FDI_FIGURE}")
     return 0
