@@ -16,7 +16,7 @@ from typing import Any
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from evaluate.reporting.figures import DPI
+from evaluate.reporting.style import DPI
 from evaluate.scoring.fdi import (ACTUATOR_FAMILY, FDI_METRICS, SENSOR_FAMILY, EpisodeFdi,
                                   fdi_summary, sweep_curve)
 
