@@ -96,7 +96,7 @@ def main(argv: list[str]) -> int:
     readme = _replace_block(README.read_text(encoding="utf-8"), "tuning", tables)
     README.write_text(_replace_block(readme, "tuning-verdicts", _verdicts(reports["clean"])),
                       encoding="utf-8")
-    controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+    controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "dob")
     components = ["tuning", "sampler", "statistics",
                   *(provenance.closed_loop(c) for c in controllers)]
     for study in STUDIES:

@@ -34,8 +34,9 @@ from evaluate.studies.tuning.study import (DEFAULT_BATCH_TRIALS, TRIALS_PER_DIME
 
 __all__ = ["DEFAULT_CONTROLLERS", "DEFAULT_SEEDS", "build_parser", "main"]
 
-#: Controllers tuned by default: the classical ones of the benchmark's table.
-DEFAULT_CONTROLLERS = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+#: Controllers tuned by default: the classical ones of the benchmark's table and the
+#: disturbance-observer controller (active fault-tolerant control).
+DEFAULT_CONTROLLERS = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "dob")
 #: Study seeds by default: the first one's gains are the gain file, the others the spread.
 DEFAULT_SEEDS = (0, 1, 2)
 #: The gain file's suffix of each condition.
