@@ -208,7 +208,8 @@ def report_markdown(record: Mapping[str, Any],
            if noise["q_std"] or noise["qd_std"] else "")
         + (f"; randomized() options {record['real_joints']}" if record["real_joints"] else "")
         + " |",
-        f"| Optimization | {trials} trials, {episodes} episodes ({arm_steps:.3g} arm-steps) "
+        f"| Optimization (this run of the command; a resumed study counts only its new "
+        f"trials) | {trials} trials, {episodes} episodes ({arm_steps:.3g} arm-steps) "
         f"in {plural(rounds, 'batched round')}: {timing['optimization']:.0f} s, "
         f"{arm_steps / timing['optimization']:.3g} arm-steps/s |",
         f"| Validation, test | {timing['validation']:.0f} s, {timing['test']:.0f} s |",
