@@ -44,7 +44,7 @@ from puma_env.scenario import Scenario
 __all__ = ["BOOTSTRAP_SEED", "CONFIDENCE", "COST_FLOOR", "FORMAT", "RESAMPLES", "Row",
            "SCHEMA_PATH", "SCHEMA_VERSION", "SCORE_DEFINITION", "STATISTICS_DEFINITION",
            "Scores", "document", "episode_costs", "findings_markdown", "markdown", "schema",
-           "score", "suite_tasks"]
+           "score", "suite_tasks", "versus_text"]
 
 FORMAT = "puma-faulty leaderboard"
 SCHEMA_VERSION = 1
@@ -261,6 +261,25 @@ def _fmt(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.4g}"
 
 
+def versus_text(versus: Mapping[str, Any]) -> str:
+    """An entry's comparison with the best row (its ``vs_best``) in words: ``best``,
+    ``worse* (p_Holm = ...)``, ``n.s. (p_Holm = ...)`` or why there is no test.
+
+    Examples
+    --------
+    >>> versus_text({"best": False, "p_value_holm": 3.7e-07, "significant": True,
+    ...              "direction": "worse", "note": ""})
+    'worse* (p_Holm = 3.7e-07)'
+    """
+    if versus["best"]:
+        return "best"
+    if versus["p_value_holm"] is None:
+        return versus["note"] or "-"
+    # A file written before the direction was recorded has none: the mark alone.
+    mark = f"{versus.get('direction', '')}*" if versus["significant"] else "n.s."
+    return f"{mark} (p_Holm = {versus['p_value_holm']:.2g})"
+
+
 def markdown(board: Mapping[str, Any]) -> str:
     """The leaderboard table of a :func:`document`: per row its rank, score with interval,
     episodes lost, score per family (with its losses) and comparison with the best."""
@@ -285,17 +304,9 @@ def markdown(board: Mapping[str, Any]) -> str:
             family = entry["families"][name]
             cells.append(_fmt(family["score"])
                          + (f" ({family['lost']} lost)" if family["lost"] else ""))
-        versus = entry["vs_best"]
-        if versus["best"]:
-            text = "best"
-        elif versus["p_value_holm"] is None:
-            text = versus["note"] or "-"
-        else:
-            mark = f"{versus['direction']}*" if versus["significant"] else "n.s."
-            text = f"{mark} (p_Holm = {versus['p_value_holm']:.2g})"
         lines.append(f"| {entry['rank']} | {entry['label']} | {entry['gains']} | "
                      f"{_fmt(entry['score'])} {ci} | {entry['lost']} | "
-                     + " | ".join(cells) + f" | {text} |")
+                     + " | ".join(cells) + f" | {versus_text(entry['vs_best'])} |")
     friedman = board["friedman"]
     friedman_text = (f"p = {friedman['p_value']:.2g}" if friedman["p_value"] is not None
                      else friedman["note"])
