@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from evaluate.cli import puma_eval
+from evaluate.reporting import leaderboard_page
 from evaluate.running.episode import EpisodeResult
 from evaluate.scoring.bootstrap import bootstrap_ci, stratified_bootstrap_ci
 from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
@@ -234,6 +235,7 @@ def test_suite_runs_end_to_end_writes_a_valid_leaderboard_and_resumes(tiny_suite
     board = json.loads((out / "leaderboard.json").read_text())
     assert_valid(board)
     assert (out / "leaderboard.md").read_text() == printed
+    assert (out / "leaderboard.html").read_text() == leaderboard_page.page(board)
     assert board["suite"]["name"] == "tiny-v1" and not board["suite"]["complete"]
     assert board["suite"]["sha256"] == suites.load("tiny-v1").checksum()
     assert sorted((e["controller"], e["gains"]) for e in board["entries"]) == [

@@ -7,10 +7,15 @@ Runs ``puma-eval --suite ftc-v1 --gains default,tuned,tuned-noisy,tuned-robust -
 --quiet`` (the classical controllers and the shipped learned models, which have no tuned gains
 and so one row each), copies its ``leaderboard.json`` to ``docs/results/leaderboard/ftc-v1.json``,
 renders the table from it and records its provenance (:mod:`evaluate.studies.provenance`).
+Each of the three writes the web page of the results file beside it
+(``docs/results/leaderboard/ftc-v1.html``, :mod:`evaluate.reporting.leaderboard_page`) and its
+screenshot in headless Chromium (``docs/figures/leaderboard_page.png``,
+:mod:`evaluate.reporting.browser`; skipped with a note where there is no Chromium).
 Usage, from the repository root::
 
     python tools/update_leaderboard.py             # run the suite (a few minutes), then write
     python tools/update_leaderboard.py --render    # only re-render from the kept JSON
+    python tools/update_leaderboard.py --page      # only the page and its screenshot
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is inst
 
 import agents.registry  # noqa: E402
 from evaluate.cli import puma_eval  # noqa: E402
+from evaluate.reporting import browser, leaderboard_page  # noqa: E402
 from evaluate.running.journal import machine  # noqa: E402
 from evaluate.studies import leaderboard, provenance  # noqa: E402
 
@@ -43,6 +49,8 @@ GAINS = ("default", "tuned", "tuned-noisy", "tuned-robust")
 ARGUMENTS = ["--suite", SUITE, "--gains", ",".join(GAINS), "--controllers",
              ",".join(CONTROLLERS)]
 RESULT = f"docs/results/leaderboard/{SUITE}.json"
+PAGE = f"docs/results/leaderboard/{SUITE}.html"
+SCREENSHOT = ROOT / "docs" / "figures" / "leaderboard_page.png"
 BLOCKS = ["docs/leaderboard.md#leaderboard", "docs/leaderboard.md#leaderboard-findings"]
 
 
@@ -62,8 +70,26 @@ def block(board: dict, where: str) -> str:
         "", leaderboard.markdown(board)])
 
 
+def write_page(board: dict) -> None:
+    """The web page of ``board`` (:data:`PAGE`) and, where Chromium runs, its screenshot."""
+    page = ROOT / PAGE
+    page.write_text(leaderboard_page.page(board), encoding="utf-8")
+    why = browser.missing()
+    if why is not None:
+        print(f"no screenshot of {PAGE}: {why}", file=sys.stderr)
+        return
+    with browser.headless_page(page.as_uri()) as (shown, problems):
+        shown.screenshot(path=str(SCREENSHOT), full_page=True)
+    if problems:
+        raise SystemExit(f"{PAGE} in Chromium: " + "; ".join(problems))
+    print(f"wrote {PAGE} and {SCREENSHOT.relative_to(ROOT)}")
+
+
 def main(argv: list[str]) -> int:
     kept = KEPT / f"{SUITE}.json"
+    if argv == ["--page"]:
+        write_page(json.loads(kept.read_text(encoding="utf-8")))
+        return 0
     if argv == ["--render"]:
         board = json.loads(kept.read_text(encoding="utf-8"))
         where = re.search(r"s on (.*)\.\n", DOC.read_text(encoding="utf-8")).group(1)
@@ -90,13 +116,14 @@ def main(argv: list[str]) -> int:
         if count != 1:
             raise SystemExit(f"{DOC} has no <!-- {marker}:begin --> ... :end --> block")
     DOC.write_text(text, encoding="utf-8")
+    write_page(board)
     if argv == ["--render"]:
-        provenance.rerender("leaderboard", blocks=BLOCKS)
+        provenance.rerender("leaderboard", files=[PAGE], blocks=BLOCKS)
     else:
         components = [provenance.closed_loop(e["controller"], e["gains"])
                       for e in board["entries"]] + [f"suite:{SUITE}", "statistics"]
         provenance.record("leaderboard", command="python tools/update_leaderboard.py",
-                          components=components, files=[RESULT], blocks=BLOCKS)
+                          components=components, files=[RESULT, PAGE], blocks=BLOCKS)
     print(f"wrote {DOC.relative_to(ROOT)}, {kept.relative_to(ROOT)} and "
           f"{provenance.MANIFEST.relative_to(ROOT)}")
     return 0

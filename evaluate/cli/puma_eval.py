@@ -35,7 +35,7 @@ import agents
 from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.cli import eval_options
 from evaluate.cli.eval_options import default_controllers
-from evaluate.reporting import matlab, summary, tables
+from evaluate.reporting import leaderboard_page, matlab, summary, tables
 from evaluate.running import journal
 from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.diagnosis import DIAGNOSIS_BATCH_SIZE
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--suite", choices=suites.names(),
         help="run every episode of a benchmark suite (puma_env.suites) and print its "
-             "leaderboard; --out DIR writes leaderboard.json and leaderboard.md")
+             "leaderboard; --out DIR writes leaderboard.json, leaderboard.md and leaderboard.html")
     parser.add_argument("--duration", type=float, metavar="SECONDS",
                         help="cut every scenario to this length (faults starting later dropped)")
     parser.add_argument("--seed", type=int, default=0,
@@ -391,7 +391,8 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
                say: TextIO | None) -> int:
     """``--suite NAME``: every episode of the suite for every row (controller x gain set),
     scored and printed as one leaderboard (:mod:`evaluate.studies.leaderboard`); ``--out DIR`` adds
-    ``leaderboard.json`` and ``leaderboard.md``. An interrupted run writes no leaderboard
+    ``leaderboard.json``, ``leaderboard.md`` and the web page ``leaderboard.html``
+    (:mod:`evaluate.reporting.leaderboard_page`). An interrupted run writes no leaderboard
     (every score needs every episode): ``--resume`` finishes it."""
     suite = suites.load(args.suite)
     episodes = suite.episodes()
@@ -420,7 +421,9 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
     if args.out is not None:
         journal.write_files(args.out, {
             "leaderboard.json": lambda path: path.write_text(as_json, encoding="utf-8"),
-            "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8")},
+            "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8"),
+            "leaderboard.html": lambda path: path.write_text(leaderboard_page.page(board),
+                                                             encoding="utf-8")},
             quiet=args.quiet)
     _say_done(say, args, f"{len(rows)} row(s) x {len(episodes)} episode(s) of {suite.name}",
               wall_time)

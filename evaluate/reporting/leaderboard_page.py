@@ -49,15 +49,15 @@ h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { font-size: 1.2em; margin-top
 .note { color: #555; } .warning { background: #fff3cd; padding: 0.5em 0.8em; }
 .scroll { overflow-x: auto; }
 table { border-collapse: collapse; font-variant-numeric: tabular-nums; font-size: 14px; }
-th, td { padding: 0.25em 0.6em; border-bottom: 1px solid #ddd; text-align: right;
+th, td { padding: 0.25em 0.45em; border-bottom: 1px solid #ddd; text-align: right;
          white-space: nowrap; }
-th.text, td.text { text-align: left; }
+th.text, td.text { text-align: left; } td.versus { white-space: normal; min-width: 8em; }
 #leaderboard th { position: sticky; top: 0; background: #f3f3f3; cursor: pointer;
                   user-select: none; vertical-align: bottom; }
-#leaderboard th button { all: inherit; padding: 0; cursor: pointer; }
+#leaderboard th button { all: inherit; padding: 0; border: 0; cursor: pointer; }
 #leaderboard th[aria-sort=ascending]::after { content: " \\25B2"; }
 #leaderboard th[aria-sort=descending]::after { content: " \\25BC"; }
-td.best { font-weight: 600; } .lost { color: #b00020; font-size: 0.85em; }
+td.best { font-weight: 600; } .lost { display: block; color: #b00020; font-size: 0.8em; }
 .swatch { display: inline-block; width: 0.8em; height: 0.8em; margin-right: 0.4em;
           border-radius: 50%; vertical-align: baseline; }
 details { margin: 0.4em 0; } summary { cursor: pointer; }
@@ -147,13 +147,13 @@ def _table(board: Mapping[str, Any], palette: Mapping[str, str]) -> Iterator[str
     header = [("Rank", "number"), ("Controller", "text"), ("Gains", "text"),
               ("Score", "number"), ("95 % low", "number"), ("95 % high", "number"),
               ("Lost", "number"),
-              *((f"{f['name']} ({f['episodes']})", "number") for f in families),
-              ("vs best (p_Holm)", "number")]
+              *((f"{_e(f['name'])}<br>({f['episodes']})", "number") for f in families),
+              ("vs best<br>(p_Holm)", "number")]  # as HTML
     yield '<div class="scroll"><table id="leaderboard">'
     order = ["ascending"] + ["none"] * (len(header) - 1)  # the rows come ranked
     yield "<thead><tr>" + "".join(
         f'<th class="{kind}" data-type="{kind}" scope="col" aria-sort="{sort}">'
-        f'<button type="button">{_e(name)}</button></th>'
+        f'<button type="button">{name}</button></th>'
         for (name, kind), sort in zip(header, order)) + "</tr></thead>"
     yield "<tbody>"
     for position, entry in enumerate(entries):
@@ -172,10 +172,10 @@ def _table(board: Mapping[str, Any], palette: Mapping[str, str]) -> Iterator[str
         for family in families:
             own = entry["families"][family["name"]]
             mark = " best" if own["score"] == best[family["name"]] else ""
-            lost = f' <span class="lost">({own["lost"]} lost)</span>' if own["lost"] else ""
+            lost = f'<span class="lost">{own["lost"]} lost</span>' if own["lost"] else ""
             cells.append(f'<td class="family{mark}" data-sort="{_sort_key(own["score"])}">'
                          f'{_fmt(own["score"])}{lost}</td>')
-        cells.append(f'<td class="text" data-sort="{_sort_key(p_holm)}">'
+        cells.append(f'<td class="text versus" data-sort="{_sort_key(p_holm)}">'
                      f'{_e(versus_text(versus))}</td>')
         yield f'<tr id="row-{position + 1}">' + "".join(cells) + "</tr>"
     yield "</tbody></table></div>"
