@@ -1,6 +1,8 @@
 """The figures: what a reader would notice and a machine can measure (legends and text inside
 the canvas, the reference beneath the controllers, symmetric log errors, saturation lines, no bars
-on log axes, N in the titles, robust limits of the study figures)."""
+on log axes, N in the titles, robust limits of the study figures), and on the figures of the
+shipped controllers no legend over data, no text beyond the canvas, no line hidden under
+another."""
 
 from __future__ import annotations
 
@@ -237,3 +239,140 @@ def test_the_learning_curves_axis_is_set_by_the_curves_not_by_a_far_reference():
     assert ax.get_ylim()[1] < 10.0
     assert "(rad s)" in ax.get_ylabel()
     assert any("above the axis" in t.get_text() for t in fig.axes[1].texts)
+
+
+# What a reader notices, measured on the figures puma-eval draws for the shipped controllers
+# (the paper's scenario cut to 3.5 s, every fault in it): a legend over data, text beyond the
+# canvas, a line hidden under another.
+
+#: A legend over more than this fraction of a line's drawn points hides data.
+LEGEND_OVER = 0.1
+#: A line whose drawn points lie under a later one for more than this fraction is hidden.
+HIDDEN_OVER = 0.8
+_MAX_POINTS = 400  # of a line, evenly picked, for the distances
+
+
+def _drawn_points(line, ax) -> np.ndarray:
+    """A line's points in display pixels, those inside its axes only (what is drawn)."""
+    xy = line.get_transform().transform(np.asarray(line.get_xydata(), dtype=float))
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    box = ax.bbox
+    return xy[(xy[:, 0] >= box.x0) & (xy[:, 0] <= box.x1)
+              & (xy[:, 1] >= box.y0) & (xy[:, 1] <= box.y1)]
+
+
+def _pick(points: np.ndarray, count: int = _MAX_POINTS) -> np.ndarray:
+    return points[np.linspace(0, len(points) - 1, min(count, len(points))).astype(int)]
+
+
+def _data_lines(fig):
+    """(axes, line) of every visible line with at least two points on a 2-D axes."""
+    return [(ax, line) for ax in fig.axes if ax.name != "3d" for line in ax.get_lines()
+            if line.get_visible() and len(line.get_xydata()) >= 2]
+
+
+def legends_over_data(fig) -> list[str]:
+    """Every (legend, line) where the legend's box holds more than :data:`LEGEND_OVER` of the
+    line's drawn points."""
+    renderer = fig.canvas.get_renderer()
+    legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+    found = []
+    for legend in legends:
+        box = legend.get_window_extent(renderer)
+        for ax, line in _data_lines(fig):
+            points = _drawn_points(line, ax)
+            if len(points) == 0:
+                continue
+            inside = ((points[:, 0] >= box.x0) & (points[:, 0] <= box.x1)
+                      & (points[:, 1] >= box.y0) & (points[:, 1] <= box.y1)).mean()
+            if inside > LEGEND_OVER:
+                found.append(f"legend over {inside:.0%} of {line.get_label()!r}")
+    return found
+
+
+def _solid(line) -> bool:
+    return line.get_linestyle() in ("-", "solid")
+
+
+def hidden_lines(fig) -> list[str]:
+    """Every line whose drawn path lies, for more than :data:`HIDDEN_OVER` of its points,
+    under a line drawn after it (higher zorder, or the same and added later) that is solid and
+    at least as wide: nothing of it shows there (no gap of a dash, no wider stroke)."""
+    px = fig.dpi / 72.0
+    found = []
+    for ax in (a for a in fig.axes if a.name != "3d"):
+        lines = [line for a, line in _data_lines(fig) if a is ax and line.get_linestyle() != "None"]
+        order = sorted(range(len(lines)), key=lambda k: (lines[k].get_zorder(), k))
+        for rank, k in enumerate(order):
+            bottom = lines[k]
+            under = _pick(_drawn_points(bottom, ax))
+            if len(under) < 10:
+                continue
+            for top in (lines[j] for j in order[rank + 1:]):
+                if not _solid(top) or top.get_linewidth() < bottom.get_linewidth():
+                    continue
+                over = _pick(_drawn_points(top, ax), 8 * _MAX_POINTS)
+                if len(over) == 0:
+                    continue
+                reach = 0.5 * (top.get_linewidth() - bottom.get_linewidth()) * px + 0.5
+                distance = np.sqrt(((under[:, None, :] - over[None, :, :]) ** 2).sum(-1)).min(1)
+                covered = (distance <= reach).mean()
+                if covered > HIDDEN_OVER:
+                    found.append(f"{ax.get_ylabel() or ax.get_title()!r}: {bottom.get_label()!r} "
+                                 f"{covered:.0%} under {top.get_label()!r}")
+    return found
+
+
+def text_outside(fig) -> list[str]:
+    """The drawn extent of the figure (every artist's box), where it leaves the canvas."""
+    drawn = fig.get_tightbbox(fig.canvas.get_renderer())
+    canvas = fig.bbox_inches
+    return [] if (drawn.x0 >= canvas.x0 - 0.01 and drawn.y0 >= canvas.y0 - 0.01
+                  and drawn.x1 <= canvas.x1 + 0.01 and drawn.y1 <= canvas.y1 + 0.01) else [
+        f"drawn {drawn} beyond the canvas {canvas}"]
+
+
+@pytest.fixture(scope="module")
+def shipped_figures():
+    """Fig. 3-8 of the default controllers and SAC on the paper's scenario cut to 3.5 s."""
+    import agents  # noqa: F401  (registers the shipped controllers)
+    from agents.registry import make
+    from evaluate.cli.eval_options import default_controllers
+    from evaluate.running.episode import episode_metrics
+    from puma_env import scenarios
+
+    scenario = scenarios.paper().truncated(3.5)
+    names = [*default_controllers(), "sac"]
+    runs = {name: run_episode(PumaFaultyEnv(scenario), make(name), name=name) for name in names}
+    results = [EpisodeResult(controller=name, episode=0, status="ok",
+                             metrics=episode_metrics(run), end_time=3.5)
+               for name, run in runs.items()]
+    drawings = (figures.payload_figure, figures.tracking_figure, figures.error_figure,
+                figures.control_figure, figures.wrist_path_figure)
+    drawn = {name: draw(runs) for name, draw in zip(figures.FIGURE_FILES, drawings)}
+    drawn[figures.FIGURE_FILES[5]] = figures.indices_figure(summarize(results, names))
+    for fig in drawn.values():
+        FigureCanvasAgg(fig).draw()
+    return drawn
+
+
+@pytest.mark.parametrize("check", [legends_over_data, hidden_lines, text_outside])
+def test_what_a_reader_notices_on_the_figures_puma_eval_draws(shipped_figures, check):
+    found = {name: check(fig) for name, fig in shipped_figures.items()}
+    assert not {name: problems for name, problems in found.items() if problems}
+
+
+def test_the_checks_see_a_hidden_line_and_a_legend_over_data():
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 3), dpi=100)
+    ax = fig.add_subplot()
+    t = np.linspace(0.0, 1.0, 200)
+    ax.plot(t, t, label="under", linewidth=1.0, linestyle="--")
+    ax.plot(t, t, label="over", linewidth=1.5)
+    ax.plot(t, 1.0 - t, label="seen through the dashes", linewidth=1.0)
+    ax.plot(t, 1.0 - t, label="dashed", linewidth=2.0, linestyle=(0, (4, 2)))
+    ax.legend(loc="center", fontsize=14)
+    FigureCanvasAgg(fig).draw()
+    assert hidden_lines(fig) == ["'': 'under' 100% under 'over'"]
+    assert legends_over_data(fig) and not text_outside(fig)
