@@ -187,10 +187,7 @@ def test_the_wrist_figure_shows_the_deviation_in_mm_and_distinct_end_markers(tra
 def test_no_text_leaves_the_canvas(trajectories, draw):
     fig = draw(trajectories)
     FigureCanvasAgg(fig).draw()
-    drawn = fig.get_tightbbox(fig.canvas.get_renderer())  # every drawn artist, in inches
-    canvas = fig.bbox_inches
-    assert drawn.x0 >= canvas.x0 - 0.01 and drawn.y0 >= canvas.y0 - 0.01
-    assert drawn.x1 <= canvas.x1 + 0.01 and drawn.y1 <= canvas.y1 + 0.01
+    assert not text_outside(fig)
 
 
 def _study(controller: str, effort_outlier: float):
@@ -325,7 +322,7 @@ def hidden_lines(fig) -> list[str]:
 
 def text_outside(fig) -> list[str]:
     """The drawn extent of the figure (every artist's box), where it leaves the canvas."""
-    drawn = fig.get_tightbbox(fig.canvas.get_renderer())
+    drawn = fig.get_tightbbox(fig.canvas.get_renderer())  # in inches
     canvas = fig.bbox_inches
     return [] if (drawn.x0 >= canvas.x0 - 0.01 and drawn.y0 >= canvas.y0 - 0.01
                   and drawn.x1 <= canvas.x1 + 0.01 and drawn.y1 <= canvas.y1 + 0.01) else [
