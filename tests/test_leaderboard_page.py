@@ -83,3 +83,8 @@ def test_the_page_in_headless_chromium(board, tmp_path):
         page.screenshot(path=str(tmp_path / "leaderboard.png"), full_page=True)
     assert problems == []
     assert (tmp_path / "leaderboard.png").stat().st_size > 10_000
+
+
+def test_without_chromium_the_browser_test_says_why(monkeypatch, tmp_path):
+    monkeypatch.setattr(browser, "CHROMIUM", tmp_path / "no-chromium")
+    assert "apt-get install chromium" in browser.missing()
