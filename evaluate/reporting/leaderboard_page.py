@@ -54,7 +54,7 @@ th, td { padding: 0.25em 0.45em; border-bottom: 1px solid #ddd; text-align: righ
 th.text, td.text { text-align: left; } td.versus { white-space: normal; min-width: 8em; }
 #leaderboard th { position: sticky; top: 0; background: #f3f3f3; cursor: pointer;
                   user-select: none; vertical-align: bottom; }
-#leaderboard th button { all: inherit; padding: 0; border: 0; cursor: pointer; }
+#leaderboard th button { all: inherit; display: inline; padding: 0; border: 0; cursor: pointer; }
 #leaderboard th[aria-sort=ascending]::after { content: " \\25B2"; }
 #leaderboard th[aria-sort=descending]::after { content: " \\25BC"; }
 td.best { font-weight: 600; } .lost { display: block; color: #b00020; font-size: 0.8em; }
