@@ -332,7 +332,8 @@ def test_gain_files_load_and_set_overrides(tmp_path, capsys):
             "package_version"} <= set(
         shipped.metadata["study"])
     for name, gains in shipped.controllers.items():
-        assert agents.registry.make(name, gains="tuned").gains == gains_class_of(name).from_dict(gains)
+        assert (agents.registry.make(name, gains="tuned").gains
+                == gains_class_of(name).from_dict(gains))
 
     path = tmp_path / "mine.json"
     GainSet("mine", {"pid": {"kp": [1.0, 2.0, 3.0]}}).save(path)
@@ -379,7 +380,8 @@ def test_a_users_controller_with_a_search_space_is_tuned_the_same_way(tmp_path):
         "    law = staticmethod(pd_law)\n")
     result = subprocess.run(
         [sys.executable, "-m", "evaluate.cli.puma_tune", "--import", str(plugin), "--controllers",
-         "my_pd", "--trials-per-dimension", "1", "--seeds", "0", "--train-episodes", "2", "--validation-episodes", "2",
+         "my_pd", "--trials-per-dimension", "1", "--seeds", "0", "--train-episodes", "2",
+         "--validation-episodes", "2",
          "--test-episodes", "2", "--duration", str(DURATION), "--out", str(tmp_path / "out"),
          "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr

@@ -1,7 +1,7 @@
 """The text every format of the results table shares: numbers, cells, title, legend and notes.
 
-:mod:`evaluate.reporting.tables` renders the table as markdown, CSV, JSON or LaTeX; the pieces of text
-that look the same in several formats are written here once: a number to ``digits``
+:mod:`evaluate.reporting.tables` renders the table as markdown, CSV, JSON or LaTeX; the pieces
+of text that look the same in several formats are written here once: a number to ``digits``
 significant digits (:func:`number`), a cell with its best mark, interval and significance mark
 in a format's :class:`Style` (:func:`cell_text`), the blocks of metrics of the paper's layout
 (:func:`blocks`), the title and the legend of the statistics (:func:`title`, :func:`legend`),
@@ -126,7 +126,8 @@ def legend(summaries: Sequence[ControllerSummary]) -> str:
                  if len(summaries) >= 3 else "")
     return (f"[low, high]: {_percent(first.confidence)} bootstrap confidence interval of the "
             "mean over the completed episodes (BCa; the episodes resampled jointly for every "
-            f"controller). * is significantly worse than the best of its column at {_percent(first.alpha)} "
+            "controller). * is significantly worse than the best of its column at "
+            f"{_percent(first.alpha)} "
             "(Wilcoxon signed-rank test against the best, Holm-corrected over the "
             f"controllers{protected}; a run that did not complete counts as worse than any "
             "that did); + is significantly better than the best, by the sign of the "

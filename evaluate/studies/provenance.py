@@ -12,8 +12,9 @@ from. A component's digest is a fingerprint of its behaviour, not of its source 
     The controller, with a gain set's gains, run by the batched judge on the probe episodes
     (:func:`probe_episodes`: one episode of every family of the suite ``ftc-v1``, its times
     compressed five-fold, so that every fault, sensor fault, payload change, drive lag and
-    delay acts within two seconds, and one with every actuator and sensor fault kind). The digest covers the law, the gains, the step kernels,
-    the sensor chain and the online metrics.
+    delay acts within two seconds, and one with every actuator and sensor fault kind). The
+    fingerprint covers the law, the gains, the step kernels, the sensor chain and the online
+    metrics.
 ``sampler``
     The randomized scenarios (:func:`puma_env.scenarios.randomized`, with and without the
     options of real joints) that the Monte Carlo studies and the tuning draw.

@@ -5,9 +5,9 @@ conditions (:data:`CONDITIONS`: ideal joints, encoder noise, or the conditions o
 and is scored on two test sets drawn from fixed seeds of their own (:data:`TEST_SET_SEEDS`), the
 same for every study seed, so that the spread over study seeds and a second test set can be
 shown; it keeps two more episodes apart: the fault-free ``nominal`` one, on which the
-constraint is checked, and the paper's scenario (:func:`scenario_sets`). A gain set's objective on a set of
-episodes is the geometric mean of :func:`episode_cost`; :func:`score_candidates` scores any
-number of gain sets of any controllers in one batched run.
+constraint is checked, and the paper's scenario (:func:`scenario_sets`). A gain set's
+objective on a set of episodes is the geometric mean of :func:`episode_cost`;
+:func:`score_candidates` scores any number of gain sets of any controllers in one batched run.
 """
 
 from __future__ import annotations

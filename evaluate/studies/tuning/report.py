@@ -77,8 +77,8 @@ def table_markdown(table: ResultTable, alpha: float = 0.05) -> str:
                      else friedman.note)
     lines += ["", f"All {episodes} episodes of every row; the interval is a paired BCa bootstrap "
                   "of the mean log cost. Friedman test across the "
-                  f"{plural(n_rows, 'row')}: {friedman_text}; worse* / better* = significantly worse / "
-                  "better than "
+                  f"{plural(n_rows, 'row')}: {friedman_text}; worse* / better* = significantly "
+                  "worse / better than "
                   f"the best-ranked row at {alpha:g} (Wilcoxon signed-rank, Holm-corrected; "
                   "the direction is the sign of the signed-rank sum of the paired "
                   "differences)."]

@@ -29,8 +29,8 @@ from evaluate.studies.tuning.space import (default_point, distributions, search_
                                            widened)
 
 __all__ = ["DEFAULT_BATCH_TRIALS", "MAX_WIDENINGS", "OptimizationLog", "Stage",
-           "TRIALS_PER_DIMENSION", "WIDENING_SHARE", "budget", "budget_rule", "completed", "is_feasible",
-           "open_storage", "open_study", "optimize", "study_config"]
+           "TRIALS_PER_DIMENSION", "WIDENING_SHARE", "budget", "budget_rule", "completed",
+           "is_feasible", "open_storage", "open_study", "optimize", "study_config"]
 
 #: Trials asked per controller in each batched round, by default.
 DEFAULT_BATCH_TRIALS = 8
@@ -245,7 +245,8 @@ def optimize(stages: dict[str, Stage], sets: ScenarioSets, *, seed: int, storage
                     {"study": stage.study.study_name, "trials": stage.trials,
                      "space": {k: asdict(t) for k, t in stage.space.items()}})
                 if say is not None:
-                    changed = [k for k in stage.space if stage.space[k] != stages[controller].space[k]]
+                    changed = [k for k in stage.space
+                               if stage.space[k] != stages[controller].space[k]]
                     print(f"puma-tune: {controller}: best trial near the edge of "
                           f"{', '.join(changed)}; widened (stage {stage.widening})", file=say,
                           flush=True)
