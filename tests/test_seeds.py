@@ -80,7 +80,8 @@ def test_training_scenarios_meet_no_tuning_validation_or_suite_episode():
             envs.reset(options={"reset_mask": np.ones(8, dtype=bool)})
     assert len(training) == 240  # every draw new
     sets = scenario_sets(0, 16, 32, 64)
-    others = {_key(s) for s, _ in [*sets.train, *sets.validation, *sets.test]}
+    others = {_key(s) for s, _ in [*sets.train, *sets.validation, *sets.tests["A"],
+                                   *sets.tests["B"]]}
     others |= {_key(s) for s, _ in validation_episodes(8)}
     others |= {_key(s) for _, s, _ in suites.load("ftc-v1").episodes()}
     assert training.isdisjoint(others)

@@ -208,7 +208,7 @@ def _tuning() -> Any:
     from evaluate.studies.tuning.space import search_space
     from evaluate.studies.tuning.study import budget, budget_rule
 
-    controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc")
+    controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "dob")
     sets = scenario_sets(0, 4, 4, 4)
     probes = probe_episodes()
     scores, _ = score_candidates([(c, gains_class_of(c)().to_dict()) for c in controllers],
