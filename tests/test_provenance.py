@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 MANIFEST = json.loads(provenance.MANIFEST.read_text(encoding="utf-8"))["results"]
 #: Every result the project ships, by the name of its manifest entry.
 SHIPPED = {"results", "montecarlo", "montecarlo-1000", "leaderboard", "tuning-clean",
-           "tuning-noisy", "tuning-robust", "tuning-pareto", "rl-study"}
+           "tuning-noisy", "tuning-robust", "tuning-pareto", "rl-study", "fdi"}
 
 
 def test_every_shipped_result_has_a_provenance_entry():
@@ -30,7 +30,8 @@ def test_every_shipped_result_has_a_provenance_entry():
     for gains in (ROOT / "agents" / "gains").glob("*.json"):
         assert f"agents/gains/{gains.name}" in outputs, f"{gains.name} has no provenance"
     for doc in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
-        for marker in re.findall(r"<!-- ([\w-]+):begin -->", doc.read_text(encoding="utf-8")):
+        text = doc.read_text(encoding="utf-8")
+        for marker in re.findall(r"^<!-- ([\w-]+):begin -->", text, flags=re.MULTILINE):
             block = f"{doc.relative_to(ROOT)}#{marker}"
             assert block in outputs, f"the generated block {block} has no provenance"
 

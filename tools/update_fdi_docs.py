@@ -21,11 +21,13 @@ sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is inst
 
 from evaluate.cli import puma_eval  # noqa: E402
 from evaluate.reporting.fdi import FDI_FIGURE  # noqa: E402
+from evaluate.studies import provenance  # noqa: E402
 
 DOC = ROOT / "docs" / "fdi.md"
 KEPT = ROOT / "docs" / "results" / "fdi"
 FIGURES = ROOT / "docs" / "figures"
-ARGUMENTS = ["--detectors", "momentum,cusum,torque", "--suite", "ftc-v1"]
+DETECTORS = ("momentum", "cusum", "torque")
+ARGUMENTS = ["--detectors", ",".join(DETECTORS), "--suite", "ftc-v1"]
 
 
 def main() -> int:
@@ -43,8 +45,15 @@ def main() -> int:
     block = f"<!-- fdi:begin -->\n{table}<!-- fdi:end -->"
     DOC.write_text(re.sub(r"<!-- fdi:begin -->.*?<!-- fdi:end -->", lambda _: block, text,
                           flags=re.DOTALL), encoding="utf-8")
-    print(f"wrote {DOC.relative_to(ROOT)}, {KEPT.relative_to(ROOT)}/fdi.json and "
-          f"docs/figures/{FDI_FIGURE}")
+    provenance.record(
+        "fdi", command="python tools/update_fdi_docs.py",
+        components=[*(f"detector:{d}" for d in DETECTORS), "suite:ftc-v1", "statistics",
+                    provenance.closed_loop("pid_smc")],
+        files=["docs/results/fdi/fdi.json", "docs/results/fdi/fdi.md",
+               f"docs/figures/{FDI_FIGURE}"],
+        blocks=["docs/fdi.md#fdi"])
+    print(f"wrote {DOC.relative_to(ROOT)}, {KEPT.relative_to(ROOT)}/fdi.json, "
+          f"docs/figures/{FDI_FIGURE} and {provenance.MANIFEST.relative_to(ROOT)}")
     return 0
 
 

@@ -15,6 +15,9 @@ from. A component's digest is a fingerprint of its behaviour, not of its source 
     delay acts within two seconds, and one with every actuator and sensor fault kind). The
     fingerprint covers the law, the gains, the step kernels, the sensor chain and the online
     metrics.
+``detector:<name>``
+    A fault detector in the loop of :data:`DETECTOR_DRIVER` on the same probes: its FDI
+    record (alarms, delays, estimates) and the episode's metrics.
 ``sampler``
     The randomized scenarios (:func:`puma_env.scenarios.randomized`, with and without the
     options of real joints) that the Monte Carlo studies and the tuning draw.
@@ -149,24 +152,37 @@ def probe_episodes() -> tuple[tuple[Scenario, int], ...]:
     return tuple(probes)
 
 
+#: The controller that drives the arm of a ``detector:`` component (as in the FDI study).
+DETECTOR_DRIVER = "pid_smc"
+
+
 def _closed_loops(components: Sequence[str]) -> dict[str, Any]:
-    """The fingerprints of ``closed-loop:`` components, all run in one batch of the judge."""
+    """The fingerprints of ``closed-loop:`` and ``detector:`` components: one batch of the
+    judge for the closed loops, one per detector (a batch runs one set of detectors)."""
     from evaluate.running.episode import EpisodeTask
     from evaluate.running.lockstep import run_batch
 
     probes = probe_episodes()
-    tasks = []
+    groups: dict[tuple[str, ...], list[tuple[str, EpisodeTask]]] = {}
     for component in components:
-        controller, _, gains = component.partition(":")[2].partition("@")
-        kwargs = {"gains": gains} if gains else {}
-        tasks += [EpisodeTask(controller, scenario, seed, episode=i, policy_kwargs=kwargs)
-                  for i, (scenario, seed) in enumerate(probes)]
-    results = run_batch(tasks)
-    return {component: [
-        {"status": r.status, "end_time": r.end_time, "error": r.error,
-         "metrics": None if r.metrics is None else r.metrics.to_dict()}
-        for r in results[k * len(probes):(k + 1) * len(probes)]]
-        for k, component in enumerate(components)}
+        kind, _, name = component.partition(":")
+        if kind == "detector":
+            controller, kwargs, detectors = DETECTOR_DRIVER, {}, (name,)
+        else:
+            controller, _, gains = name.partition("@")
+            kwargs, detectors = ({"gains": gains} if gains else {}), ()
+        groups.setdefault(detectors, []).extend(
+            (component, EpisodeTask(controller, scenario, seed, episode=i, policy_kwargs=kwargs,
+                                    detectors=detectors))
+            for i, (scenario, seed) in enumerate(probes))
+    fingerprints: dict[str, list[dict[str, Any]]] = {}
+    for tasks in groups.values():
+        for (component, _), r in zip(tasks, run_batch([task for _, task in tasks])):
+            fingerprints.setdefault(component, []).append(
+                {"status": r.status, "end_time": r.end_time, "error": r.error,
+                 "metrics": None if r.metrics is None else r.metrics.to_dict(),
+                 **({"fdi": r.fdi} if r.fdi is not None else {})})
+    return fingerprints
 
 
 def _sampler() -> Any:
@@ -272,7 +288,8 @@ def component_records(components: Iterable[str]) -> dict[str, Any]:
     per process; the closed loops in one batched run. A record is a digest (exactly hashed
     components) or ``{"digest", "values"}`` (behavioural ones)."""
     components = list(dict.fromkeys(components))
-    loops = [c for c in components if c.startswith("closed-loop:") and c not in _RECORDS]
+    loops = [c for c in components if c.startswith(("closed-loop:", "detector:"))
+             and c not in _RECORDS]
     if loops:
         _RECORDS.update({c: _fingerprint_record(f) for c, f in _closed_loops(loops).items()})
     for component in components:
@@ -294,7 +311,8 @@ def _component_record(component: str) -> Any:
     behavioural = {"statistics": _statistics, "tuning": _tuning}
     if component not in behavioural:
         raise ValueError(f"unknown provenance component {component!r}: one of "
-                         "closed-loop:<controller>[@<gains>], suite:<name>, file:<path>, "
+                         "closed-loop:<controller>[@<gains>], detector:<name>, suite:<name>, "
+                         "file:<path>, "
                          "sampler, statistics, tuning")
     return _fingerprint_record(behavioural[component]())
 
