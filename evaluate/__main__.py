@@ -1,7 +1,7 @@
 """``python -m evaluate``: the same as ``puma-eval``."""
 
-from evaluate.cli.puma_eval import main
+from evaluate.cli.launch import puma_eval
 
 __all__: list[str] = []  # run as a script only
 
-raise SystemExit(main())
+puma_eval()

@@ -22,7 +22,6 @@ import argparse
 import contextlib
 import json
 import shlex
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -34,11 +33,12 @@ import agents
 from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.cli import eval_options
 from evaluate.cli.eval_options import default_controllers
+from evaluate.cli.launch import guarded
 from evaluate.reporting import matlab, summary, tables
 from evaluate.running import journal
 from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeResult
-from evaluate.running.executors import add_executor_options, open_executor
+from evaluate.running.executors import ExecutorError, add_executor_options, open_executor
 from evaluate.scoring.metrics import METRICS
 from evaluate.studies import leaderboard, montecarlo
 from puma_env import jit, scenarios, suites
@@ -245,32 +245,24 @@ def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse
     journal.write_files(out, writers, quiet=args.quiet)
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM outside the study's own handling (while writing the outputs, say)."""
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``puma-eval`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
 
     Diverged and failed runs are reported in their rows; they do not change the status. An
     interrupted study writes what it has and returns 130 (SIGINT) or 143 (SIGTERM); an
-    interrupt at any other moment stops at once with the same codes and no traceback (every
-    file of ``--out`` is written under a temporary name first, so none is left torn).
+    interrupt at any other moment stops at once with the same codes and no traceback
+    (:func:`evaluate.cli.launch.guarded`; every file of ``--out`` is written under a
+    temporary name first, so none is left torn). An executor that cannot be opened is one
+    line and status 1.
     """
-    def terminate(signum: int, frame: Any) -> None:
-        raise _Terminated
-
-    previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        return _main(argv)
-    except KeyboardInterrupt as exc:
-        print("puma-eval: interrupted", file=sys.stderr)
-        return 143 if isinstance(exc, _Terminated) else 130
+        return guarded("puma-eval", lambda: _main(argv))
+    except ExecutorError as exc:
+        print(f"puma-eval: error: {exc}", file=sys.stderr)
+        return 1
     except StudyInterrupted as stop:  # while compiling, before the study and its --out began
         print("puma-eval: interrupted before the study started", file=sys.stderr)
         return 128 + stop.signal_number
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _main(argv: Sequence[str] | None) -> int:

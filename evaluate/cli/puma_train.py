@@ -23,8 +23,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from evaluate.running.executors import (add_executor_options, check_executor_options,
-                                        open_executor)
+from evaluate.running.executors import (ExecutorError, add_executor_options,
+                                        check_executor_options, open_executor)
 from evaluate.studies.training import (TrainingConfig, TrainingInterrupted, run_directory,
                                        train_run)
 
@@ -148,6 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("puma-train: interrupted; finished runs are kept, the others continue from "
               "their last validation with --resume", file=sys.stderr)
         return 128 + signal.SIGINT
+    except ExecutorError as exc:
+        print(f"puma-train: error: {exc}", file=sys.stderr)
+        return 1
     except ValueError as exc:
         parser.error(str(exc))
     print(_summary(results))

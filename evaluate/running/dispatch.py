@@ -19,17 +19,21 @@ Nothing is lost:
   retried once on a fresh pool, then split into its episodes, each retried alone; an episode
   whose worker dies twice is reported as failed with the reason, and the study goes on;
 * SIGINT or SIGTERM stops the study: nothing more is submitted, queued batches are cancelled,
-  worker processes are stopped, and :class:`StudyInterrupted` carries the results so far.
+  worker processes are stopped, and :class:`StudyInterrupted` carries the results so far;
+* local worker processes die with this one, whatever kills it (SIGKILL too): none is left
+  running as an orphan.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing
 import os
 import signal
 import sys
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
@@ -45,13 +49,16 @@ from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
 from evaluate.running.lockstep import DEFAULT_BATCH_SIZE, batches, run_batch
 from puma_env.jit import NUMBA_AVAILABLE
 
-__all__ = ["RETRIES", "UNITS_PER_WORKER", "StudyInterrupted", "journal_path", "read_journal",
-           "run_tasks", "task_key"]
+__all__ = ["PARENT_POLL", "RETRIES", "UNITS_PER_WORKER", "StudyInterrupted", "journal_path",
+           "read_journal", "run_tasks", "task_key"]
 
 #: Times a batch is submitted again after its worker died, before its episodes fail.
 RETRIES = 1
 #: Batches per worker when a study runs in parallel.
 UNITS_PER_WORKER = 4
+#: Seconds between a local worker's checks that the process that started it lives.
+PARENT_POLL = 0.5
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 class StudyInterrupted(Exception):
@@ -237,7 +244,7 @@ def _run_unit(tasks: Sequence[EpisodeTask], batched: bool,
 
 def _run_parallel(units: list[list[int]], tasks: Sequence[EpisodeTask], batched: bool,
                   pool: Executor, respawn: Callable[[], ProcessPoolExecutor] | None,
-                  collect: Callable[[int, EpisodeResult], None], stop: "_Stop",
+                  collect: Callable[[int, EpisodeResult], None], stop: _Stop,
                   results: list[EpisodeResult | None]) -> None:
     """Submit the units to ``pool``, collect them as they finish, retry after a lost worker.
 
@@ -321,19 +328,57 @@ def _run_parallel(units: list[list[int]], tasks: Sequence[EpisodeTask], batched:
 
 
 def _local_pool(workers: int, context: Any = None) -> ProcessPoolExecutor:
-    """Worker processes that leave SIGINT to this one (which stops them itself); ``context``
-    a start method's name or a multiprocessing context."""
+    """Worker processes that leave SIGINT to this one (which stops them itself) and die with
+    it; ``context`` a start method's name or a multiprocessing context."""
     if isinstance(context, str):
         context = multiprocessing.get_context(context)
     return ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_ignore_interrupts)
+                               initializer=_start_worker, initargs=(os.getpid(),))
 
 
-def _ignore_interrupts() -> None:
+def _start_worker(parent: int) -> None:
     """In a worker: SIGINT is for the parent, SIGTERM (from the parent) ends it at once,
-    whatever handler the parent had when it forked this process."""
+    whatever handler the parent had when it forked this process, and the worker ends when
+    ``parent`` does, whatever kills it (:func:`_die_with`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with(parent)
+
+
+def _die_with(parent: int) -> None:
+    """End this process as soon as the process ``parent`` is gone, even killed by SIGKILL
+    (no orphan left computing under PID 1).
+
+    On Linux, when ``parent`` is this process's parent (fork and spawn), the kernel sends
+    SIGKILL at its death (``prctl(PR_SET_PDEATHSIG)``); everywhere, and for a forkserver's
+    children, a daemon thread checks every :data:`PARENT_POLL` seconds that ``parent`` lives
+    and ends the process at once when it does not.
+    """
+    direct = os.getppid() == parent
+    if direct and sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        except (OSError, AttributeError):  # no libc to call: the thread alone
+            pass
+
+    def alive() -> bool:
+        if direct:
+            return os.getppid() == parent
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # a process of another user: not gone
+            pass
+        return True
+
+    def watch() -> None:
+        while alive():
+            time.sleep(PARENT_POLL)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="puma-parent-watch", daemon=True).start()
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:

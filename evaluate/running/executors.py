@@ -12,13 +12,18 @@ import importlib.util
 import sys
 from collections.abc import Iterator
 from concurrent.futures import Executor
+from typing import Any
 
-__all__ = ["EXECUTORS", "add_executor_options", "check_executor_options", "missing_dask",
-           "open_executor"]
+__all__ = ["CLUSTER_STARTS", "CONNECT_TIMEOUT", "EXECUTORS", "ExecutorError",
+           "add_executor_options", "check_executor_options", "missing_dask", "open_executor"]
 
 #: ``local``: this machine's processes; ``dask``: the cluster of ``--scheduler``;
 #: ``dask-local``: a Dask LocalCluster of ``--workers`` processes, one thread each.
 EXECUTORS = ("local", "dask", "dask-local")
+#: Seconds to wait for the scheduler of ``--executor dask``.
+CONNECT_TIMEOUT = 10.0
+#: Attempts to start the LocalCluster of ``--executor dask-local``.
+CLUSTER_STARTS = 2
 
 
 def add_executor_options(parser: argparse.ArgumentParser, what: str) -> None:
@@ -48,11 +53,22 @@ def check_executor_options(args: argparse.Namespace, parser: argparse.ArgumentPa
         parser.error(missing_dask(args.executor))
 
 
+class ExecutorError(RuntimeError):
+    """The executor could not be opened (no scheduler at the address, a local cluster that
+    does not start); the message is one line that says which and why."""
+
+
 @contextlib.contextmanager
 def open_executor(kind: str, scheduler: str | None, workers: int,
                   command: str) -> Iterator[Executor | None]:
     """The executor of ``kind``: None for ``local`` (the caller's own processes), else a Dask
-    client's ``get_executor()``, closed (and a LocalCluster stopped) on exit."""
+    client's ``get_executor()``, closed (and a LocalCluster stopped) on exit.
+
+    A scheduler that does not answer within :data:`CONNECT_TIMEOUT` seconds, or a local
+    cluster that fails to start :data:`CLUSTER_STARTS` times (a worker killed while it
+    starts), raises :class:`ExecutorError`. The workers of a local cluster die with this
+    process, whatever kills it (Dask's nannies end a worker whose parent is gone).
+    """
     if kind == "local":
         yield None
         return
@@ -61,11 +77,31 @@ def open_executor(kind: str, scheduler: str | None, workers: int,
     except ImportError:  # a caller without check_executor_options: the same line and status
         print(f"{command}: error: {missing_dask(kind)}", file=sys.stderr)
         raise SystemExit(2) from None
-    if kind == "dask":
-        with distributed.Client(scheduler) as client:
-            yield client.get_executor()
-        return
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    with contextlib.ExitStack() as stack:
+        if kind == "dask":
+            try:
+                client = stack.enter_context(distributed.Client(scheduler,
+                                                                timeout=CONNECT_TIMEOUT))
+            except (OSError, TimeoutError) as exc:
+                raise ExecutorError(f"cannot reach the Dask scheduler {scheduler} within "
+                                    f"{CONNECT_TIMEOUT:g} s: {exc}") from None
+        else:
+            client = stack.enter_context(distributed.Client(stack.enter_context(
+                _local_cluster(distributed, workers))))
         yield client.get_executor()
+
+
+@contextlib.contextmanager
+def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
+    """A Dask LocalCluster of ``workers`` processes, started again if it fails to."""
+    for attempt in range(1, CLUSTER_STARTS + 1):
+        try:
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                               processes=True, dashboard_address=None)
+            break
+        except (OSError, RuntimeError, TimeoutError) as exc:
+            if attempt == CLUSTER_STARTS:
+                raise ExecutorError(f"the Dask LocalCluster of {workers} worker(s) failed to "
+                                    f"start {CLUSTER_STARTS} times: {exc}") from None
+    with cluster:
+        yield cluster
