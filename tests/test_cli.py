@@ -104,11 +104,13 @@ def test_out_writes_tables_trajectories_figures_and_record(capsys, test_policies
                  "trajectories/test-unstable.mat"):
         assert (out_dir / name).is_file(), name
     # The progress bar counts every file written after the study, and names the last one;
-    # the claim (run.json) and the journal (episodes.jsonl) were written before and during it.
+    # the claim (run.json), the journal (episodes.jsonl), the lock and the manifest of the
+    # files written were written before and during it.
     assert len((out_dir / "episodes.jsonl").read_text().splitlines()) == 2
     assert json.loads((out_dir / "run.json").read_text())["episodes"] == 2
     written = sum(1 for path in out_dir.rglob("*") if path.is_file()
-                  and path.name not in ("run.json", "episodes.jsonl"))
+                  and path.name not in ("run.json", "episodes.jsonl", ".puma-eval.lock",
+                                        "written.json"))
     bar = captured.err.replace("\r", "\n").splitlines()
     assert any(re.search(rf"writing --out: 100%.* {written}/{written} .*record\.json", line)
                for line in bar)

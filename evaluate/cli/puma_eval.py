@@ -214,8 +214,8 @@ def _record(argv: Sequence[str], args: argparse.Namespace, study: Sequence[tuple
     })
 
 
-def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse.Namespace,
-                   study: Sequence[tuple[Scenario, int]], results: Sequence[EpisodeResult],
+def _write_outputs(directory: journal.RunDirectory, figures: bool, argv: Sequence[str],
+                   args: argparse.Namespace, study: Sequence[tuple[Scenario, int]], results: Sequence[EpisodeResult],
                    summaries: Sequence[summary.ControllerSummary], metrics: Sequence[str],
                    context: dict[str, Any], wall_time: float, interrupted: str | None) -> None:
     """Write every file of ``--out DIR`` atomically, with a progress bar unless quiet."""
@@ -242,7 +242,7 @@ def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse
     writers["record.json"] = text(json.dumps(
         _record(argv, args, study, results, summaries, wall_time, interrupted), indent=2,
         allow_nan=False) + "\n")
-    journal.write_files(out, writers, quiet=args.quiet)
+    directory.write_files(writers, quiet=args.quiet)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -260,13 +260,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ExecutorError as exc:
         print(f"puma-eval: error: {exc}", file=sys.stderr)
         return 1
+    except journal.OutputError as exc:  # a file of --out in the way, found when writing it
+        print(f"puma-eval: error: {exc}", file=sys.stderr)
+        return 2
     except StudyInterrupted as stop:  # while compiling, before the study and its --out began
         print("puma-eval: interrupted before the study started", file=sys.stderr)
         return 128 + stop.signal_number
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    """:func:`main` itself."""
+    """:func:`main` itself: the ``--out`` directory, if any, stays locked until it returns."""
+    with contextlib.ExitStack() as held:
+        return _evaluate(argv, held)
+
+
+def _evaluate(argv: Sequence[str] | None, held: contextlib.ExitStack) -> int:
+    """:func:`_main` with ``held``, which takes the claim on ``--out``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -278,7 +287,7 @@ def _main(argv: Sequence[str] | None) -> int:
         parser.error(f"--metrics {args.metrics!r}: choose from {list(METRICS)} or 'all'")
     eval_options.check_arguments(args, parser, say)
     if args.suite is not None:
-        return _run_suite(args, parser, argv, say)
+        return _run_suite(args, parser, argv, say, held)
     figures = args.out is not None if args.figures is None else args.figures
     if figures and args.out is None:
         parser.error("--figures needs --out DIR")
@@ -303,7 +312,8 @@ def _main(argv: Sequence[str] | None) -> int:
     tasks = montecarlo.tasks(controllers, study, policy_kwargs=policy_kwargs,
                              keep_trajectories=args.out is not None and args.episodes is None,
                              imports=args.imports)
-    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    results, wall_time, interrupted, status, directory = _run_study(tasks, args, parser, argv,
+                                                                     held)
     if interrupted is not None:
         figures = False  # out fast: the tables and the record only; --resume draws them
         if not results:
@@ -322,8 +332,8 @@ def _main(argv: Sequence[str] | None) -> int:
             print("\n" + tables.rank_statement(summaries, PROPOSED, metrics), file=prose)
         if args.compare_paper:
             print("\n" + _compare_paper(summaries, metrics, study, args), end="", file=prose)
-    if args.out is not None:
-        _write_outputs(args.out, figures, argv, args, study, results, summaries, metrics,
+    if directory is not None:
+        _write_outputs(directory, figures, argv, args, study, results, summaries, metrics,
                        context, wall_time, interrupted)
     _say_done(say, args, f"{len(controllers)} controller(s) x {len(study)} episode(s)",
               wall_time)
@@ -331,16 +341,21 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.ArgumentParser,
-               argv: Sequence[str]) -> tuple[list[EpisodeResult], float, str | None, int]:
-    """Claim ``--out DIR`` (its journal), run the tasks; returns the results (those finished,
-    if interrupted), the wall time, what was interrupted (or None) and the exit status."""
-    claimed = None
+               argv: Sequence[str], held: contextlib.ExitStack
+               ) -> tuple[list[EpisodeResult], float, str | None, int,
+                          journal.RunDirectory | None]:
+    """Claim ``--out DIR`` (held by ``held``), run the tasks into its journal; returns the
+    results (those finished, if interrupted), the wall time, what was interrupted (or None),
+    the exit status and the claimed directory (None without ``--out``)."""
+    directory = None
     if args.out is not None:
         try:
-            claimed = journal.claim(args.out, tasks, shlex.join(["puma-eval", *argv]),
-                                    resume=args.resume, overwrite=args.overwrite)
+            directory = held.enter_context(journal.claim(
+                args.out, tasks, shlex.join(["puma-eval", *argv]), resume=args.resume,
+                overwrite=args.overwrite))
         except journal.OutputError as exc:
             parser.error(str(exc))
+    claimed = directory.journal if directory is not None else None
     start = time.perf_counter()
     try:
         with open_executor(args.executor, args.scheduler, args.workers,
@@ -352,8 +367,9 @@ def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.
         print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
               file=sys.stderr)
         return (results, time.perf_counter() - start,
-                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number)
-    return results, time.perf_counter() - start, None, 0
+                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number,
+                directory)
+    return results, time.perf_counter() - start, None, 0, directory
 
 
 def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time: float) -> None:
@@ -363,7 +379,7 @@ def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time
 
 
 def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
-               say: TextIO | None) -> int:
+               say: TextIO | None, held: contextlib.ExitStack) -> int:
     """``--suite NAME``: every episode of the suite for every row (controller x gain set),
     scored and printed as one leaderboard (:mod:`evaluate.studies.leaderboard`); ``--out DIR`` adds
     ``leaderboard.json`` and ``leaderboard.md``. An interrupted run writes no leaderboard
@@ -377,7 +393,8 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
     _compile_kernels([(s, seed) for _, s, seed in episodes[:1]], controllers, policy_kwargs,
                      say)
     tasks = leaderboard.suite_tasks(episodes, rows, imports=args.imports)
-    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    results, wall_time, interrupted, status, directory = _run_study(tasks, args, parser, argv,
+                                                                     held)
     if interrupted is not None:
         return status
     versions = journal.versions()
@@ -392,8 +409,8 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
     text = leaderboard.markdown(board)
     as_json = json.dumps(board, indent=1, allow_nan=False) + "\n"
     print(text if args.format == "markdown" else as_json, end="")
-    if args.out is not None:
-        journal.write_files(args.out, {
+    if directory is not None:
+        directory.write_files({
             "leaderboard.json": lambda path: path.write_text(as_json, encoding="utf-8"),
             "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8")},
             quiet=args.quiet)

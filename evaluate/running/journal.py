@@ -2,47 +2,54 @@
 atomically, and the record that names it.
 
 A run claims its directory before any episode runs (:func:`claim`): the directory must be
-writable, and empty or holding the same run (``--resume``) or a run to replace
-(``--overwrite``, which removes that run's files first); the claim is ``run.json``, the run's
-identity. Every finished episode is streamed to ``episodes.jsonl``
+writable, not in use by another run (an exclusive lock, held for the life of the run), and
+empty or holding the same run (``--resume``) or a run to replace (``--overwrite``, which
+removes the files the tool wrote there, listed in its manifest, and nothing else); the claim
+is ``run.json``, the run's identity. Every finished episode is streamed to ``episodes.jsonl``
 (:func:`evaluate.running.dispatch.run_tasks`' journal), and the tables, figures and record are built
 from the results afterwards, each file written to a temporary name and renamed into place
-(:func:`write_files`), so a killed run never leaves a torn file or files of two runs side by
-side.
+(:meth:`RunDirectory.write_files`), so a killed run never leaves a torn file or files of
+two runs side by side.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import importlib.metadata
 import json
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from tqdm import tqdm
 
 from evaluate.running.dispatch import task_key
 from evaluate.running.episode import EpisodeTask
 
-__all__ = ["JOURNAL", "RUN_FILE", "RUN_OUTPUTS", "VERSIONED_PACKAGES", "OutputError", "claim",
-           "git_commit", "identity", "machine", "record", "versions", "write_atomically",
-           "write_files"]
+__all__ = ["JOURNAL", "LOCK_FILE", "MANIFEST_FILE", "RUN_FILE", "RUN_OUTPUTS",
+           "VERSIONED_PACKAGES", "OutputError", "RunDirectory", "claim", "git_commit", "identity",
+           "machine", "record", "versions", "write_atomically"]
 
 #: The claim of a run on its directory: the command and the identity of its tasks.
 RUN_FILE = "run.json"
 #: The journal of finished episodes.
 JOURNAL = "episodes.jsonl"
-#: Everything a run writes into its directory (files and folders), removed by --overwrite.
+#: The files a run writes at the top of its directory (its trajectories and figures go into
+#: the folders ``trajectories`` and ``figures``).
 RUN_OUTPUTS = (RUN_FILE, JOURNAL, "table.md", "table.csv", "table.json", "table.tex",
-               "table.mat", "compare_paper.md", "record.json", "trajectories", "figures",
-               "leaderboard.json", "leaderboard.md")
+               "table.mat", "compare_paper.md", "record.json", "leaderboard.json",
+               "leaderboard.md")
+#: The lock a run holds on its directory while it runs; it holds the PID of the holder.
+LOCK_FILE = ".puma-eval.lock"
+#: The manifest of every file the tool wrote into the directory, which --overwrite removes.
+MANIFEST_FILE = "written.json"
 VERSIONED_PACKAGES = ("puma-faulty", "numpy", "scipy", "gymnasium", "matplotlib", "tqdm",
                       "numba", "pin", "stable-baselines3", "torch", "distributed")
 
@@ -59,9 +66,109 @@ def identity(tasks: Sequence[EpisodeTask]) -> str:
     return digest.hexdigest()
 
 
+class RunDirectory:
+    """A claimed ``--out`` directory, held under an exclusive lock until :meth:`close`.
+
+    The lock is ``flock`` on :data:`LOCK_FILE` (released by the kernel when the process ends,
+    whatever ends it), which names the holder's PID; the manifest :data:`MANIFEST_FILE`
+    lists every file the tool wrote there, so that ``--overwrite`` removes those and nothing
+    else.
+
+    Attributes
+    ----------
+    out : Path
+    journal : Path
+        The run's journal (:data:`JOURNAL`).
+    """
+
+    def __init__(self, out: Path, lock: int) -> None:
+        self.out = out
+        self.journal = out / JOURNAL
+        self._lock = lock
+        self._written = _manifest(out)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the lock (the directory may then be claimed by another run)."""
+        if self._lock >= 0:
+            os.close(self._lock)
+            self._lock = -1
+
+    def own(self, name: str) -> None:
+        """Enter ``name`` (relative to :attr:`out`) in the manifest, before it is written: a
+        kill between the two leaves a listed file that is missing, never an unlisted one."""
+        if name not in self._written:
+            self._written.append(name)
+            write_atomically(self.out / MANIFEST_FILE, lambda path: path.write_text(
+                json.dumps({"files": self._written}, indent=1) + "\n", encoding="utf-8"))
+
+    def write_files(self, writers: dict[str, Callable[[Path], None]], *, quiet: bool) -> None:
+        """Write every ``name -> writer(path)`` under :attr:`out` atomically, with a progress
+        bar naming each file unless ``quiet``; a file of that name that the tool did not
+        write is never replaced (:class:`OutputError`)."""
+        foreign = [n for n in writers if (self.out / n).exists() and n not in self._written]
+        if foreign:
+            raise OutputError(f"--out {self.out}: {', '.join(foreign)} not written by "
+                              f"puma-eval (not in {MANIFEST_FILE}); move it away and finish "
+                              "with --resume")
+        with tqdm(writers.items(), desc="writing --out", unit="file", file=sys.stderr,
+                  disable=quiet) as bar:
+            for name, write in bar:
+                bar.set_postfix_str(name)
+                self.own(name)
+                write_atomically(self.out / name, write)
+
+    def remove_written(self) -> None:
+        """Remove every file of the manifest (and the folders they leave empty), nothing
+        else; the manifest is then empty."""
+        folders = set()
+        for name in self._written:
+            path = self.out / name
+            for leftover in [path, *path.parent.glob(f".tmp-*-{path.name}")]:
+                if leftover.is_file() or leftover.is_symlink():
+                    leftover.unlink()
+            folders.update(p for p in path.relative_to(self.out).parents if p != Path("."))
+        for folder in sorted(folders, key=lambda p: -len(p.parts)):
+            with contextlib.suppress(OSError):  # not empty: a user's file is in it
+                (self.out / folder).rmdir()
+        self._written = []
+        (self.out / MANIFEST_FILE).unlink(missing_ok=True)
+
+
+def _manifest(out: Path) -> list[str]:
+    """The files of :data:`MANIFEST_FILE` (none if missing or unreadable)."""
+    try:
+        files = json.loads((out / MANIFEST_FILE).read_text(encoding="utf-8"))["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [f for f in files if isinstance(f, str)] if isinstance(files, list) else []
+
+
+def _lock(out: Path) -> int:
+    """Hold :data:`LOCK_FILE` of ``out`` exclusively (its descriptor), or raise
+    :class:`OutputError` naming the PID of the process that holds it."""
+    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise OutputError(f"--out {out} is in use by another run (PID {holder}); wait for it "
+                          "to end, or choose another directory") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
 def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool = False,
-          overwrite: bool = False) -> Path:
-    """Make ``out`` this run's directory, or raise :class:`OutputError`; returns the journal.
+          overwrite: bool = False) -> RunDirectory:
+    """Make ``out`` this run's directory, locked for the life of the run, or raise
+    :class:`OutputError`.
 
     Parameters
     ----------
@@ -74,8 +181,17 @@ def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool
     resume : bool
         Accept a directory holding the same run: its journal's episodes are not run again.
     overwrite : bool
-        Accept a directory holding another run (or other files): the run's files
-        (:data:`RUN_OUTPUTS`) are removed first; other files are left alone.
+        Accept a directory holding another run (or other files): the files the tool wrote
+        there (its manifest, :data:`MANIFEST_FILE`) are removed first; other files are left
+        alone, and one of them in the way of a file of the run (:data:`RUN_OUTPUTS`) is
+        refused.
+
+    Returns
+    -------
+    RunDirectory
+        Close it (or use it as a context manager) when the run is over. Another process
+        claiming the directory meanwhile, even with ``resume`` or ``overwrite``, is refused
+        with the PID of this one.
     """
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is a file, not a directory")
@@ -86,20 +202,44 @@ def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool
     except OSError as exc:
         raise OutputError(f"--out {out} is not writable: {exc.strerror or exc}") from None
     ours = identity(tasks)
+    _check(out, ours, resume=resume, overwrite=overwrite)  # before a lock file is made
+    directory = RunDirectory(out, _lock(out))
+    try:
+        _check(out, ours, resume=resume, overwrite=overwrite)  # as it is now, locked
+        if resume:
+            return directory
+        directory.remove_written()
+        foreign = [n for n in RUN_OUTPUTS if (out / n).is_file()]
+        if foreign:
+            raise OutputError(f"--overwrite: {', '.join(foreign)} in {out} not written by "
+                              f"puma-eval (not in {MANIFEST_FILE}); move them away or choose "
+                              "another directory")
+        for name in (RUN_FILE, JOURNAL):
+            directory.own(name)
+        write_atomically(out / RUN_FILE, lambda path: path.write_text(json.dumps(
+            {"command": command, "identity": ours, "episodes": len(tasks)}, indent=2) + "\n",
+            encoding="utf-8"))
+    except BaseException:
+        directory.close()
+        raise
+    return directory
+
+
+def _check(out: Path, ours: str, *, resume: bool, overwrite: bool) -> None:
+    """Raise :class:`OutputError` unless ``out`` can take the run of identity ``ours``."""
     run_file = out / RUN_FILE
-    present = sorted(p.name for p in out.iterdir())
+    present = sorted(p.name for p in out.iterdir() if p.name not in (LOCK_FILE, MANIFEST_FILE)
+                     and not p.name.startswith(".puma-eval-probe-"))
     if run_file.is_file():
         try:
             previous = json.loads(run_file.read_text(encoding="utf-8"))["identity"]
         except (OSError, ValueError, KeyError, TypeError):
             previous = None
-        if resume:
-            if previous != ours:
-                raise OutputError(f"--resume: {out} holds a different run ({RUN_FILE} of "
-                                  "other episodes, controllers or gains); resume it with its "
-                                  "own command, or use --overwrite")
-            return out / JOURNAL
-        if not overwrite:
+        if resume and previous != ours:
+            raise OutputError(f"--resume: {out} holds a different run ({RUN_FILE} of "
+                              "other episodes, controllers, gains or code); resume it with its "
+                              "own command, or use --overwrite")
+        if not resume and not overwrite:
             raise OutputError(f"--out {out} holds another run ({RUN_FILE}); pass --resume to "
                               "finish it or --overwrite to replace it")
     elif resume:
@@ -108,16 +248,6 @@ def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool
         raise OutputError(f"--out {out} is not empty ({', '.join(present[:3])}"
                           f"{', ...' if len(present) > 3 else ''}) and holds no puma-eval run; "
                           "choose an empty directory or pass --overwrite")
-    for name in RUN_OUTPUTS:
-        path = out / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
-    write_atomically(run_file, lambda path: path.write_text(json.dumps(
-        {"command": command, "identity": ours, "episodes": len(tasks)}, indent=2) + "\n",
-        encoding="utf-8"))
-    return out / JOURNAL
 
 
 def write_atomically(path: Path, write: Callable[[Path], None]) -> None:
@@ -131,17 +261,6 @@ def write_atomically(path: Path, write: Callable[[Path], None]) -> None:
     finally:
         if temporary.exists():
             temporary.unlink()
-
-
-def write_files(out: Path, writers: dict[str, Callable[[Path], None]], *,
-                quiet: bool) -> None:
-    """Write every ``name -> writer(path)`` under ``out`` atomically, with a progress bar
-    naming each file unless ``quiet``."""
-    with tqdm(writers.items(), desc="writing --out", unit="file", file=sys.stderr,
-              disable=quiet) as bar:
-        for name, write in bar:
-            bar.set_postfix_str(name)
-            write_atomically(out / name, write)
 
 
 def versions() -> dict[str, str]:

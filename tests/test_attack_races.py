@@ -1,0 +1,58 @@
+"""Attacks by race and by misplaced trust on one ``--out`` directory: a second run while one
+is active, and ``--overwrite`` among a user's files (issue 22, "Races on one --out",
+"--overwrite deletes what it did not write")."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from evaluate.cli import puma_eval
+from evaluate.running import journal
+from evaluate.studies import montecarlo
+from puma_env import scenarios
+
+QUICK = ["--controllers", "pid", "--duration", "0.05", "--quiet", "--no-figures"]
+
+
+def _refusal(capsys, *args: str) -> str:
+    with pytest.raises(SystemExit) as stop:
+        puma_eval.main(list(args))
+    assert stop.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("mode", ["--resume", "--overwrite"])
+def test_a_directory_in_use_is_refused_with_the_pid_of_its_run(capsys, tmp_path, mode):
+    out = tmp_path / "run"
+    assert puma_eval.main([*QUICK, "--out", str(out)]) == 0
+    tasks = montecarlo.tasks(["pid"], [(scenarios.paper().truncated(0.05), 0)])
+    with journal.claim(out, tasks, "another run", overwrite=True):  # a run active there
+        line = _refusal(capsys, *QUICK, "--out", str(out), mode)
+    assert f"is in use by another run (PID {os.getpid()})" in line
+    assert puma_eval.main([*QUICK, "--out", str(out), mode]) == 0  # released: accepted
+
+
+def test_overwrite_removes_only_what_the_tool_wrote(capsys, tmp_path):
+    out = tmp_path / "mine"
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "fig1_mine.png").write_bytes(b"a user's figure")
+    (out / "notes.txt").write_text("a user's notes")
+    assert "holds no puma-eval run" in _refusal(capsys, *QUICK, "--out", str(out))
+    assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite"]) == 0
+    assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite", "--figures"]) == 0
+    assert (out / "figures" / "fig3_payload.png").is_file()
+    assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite"]) == 0
+    assert not (out / "figures" / "fig3_payload.png").exists()  # ours: removed
+    assert (out / "figures" / "fig1_mine.png").read_bytes() == b"a user's figure"
+    assert (out / "notes.txt").read_text() == "a user's notes"
+
+
+def test_overwrite_never_replaces_a_users_file_of_a_runs_name(capsys, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "table.tex").write_text("a user's table")
+    line = _refusal(capsys, *QUICK, "--out", str(out), "--overwrite")
+    assert "table.tex" in line and "not written by puma-eval" in line
+    assert (out / "table.tex").read_text() == "a user's table"
