@@ -36,7 +36,7 @@ from evaluate.cli.eval_options import default_controllers
 from evaluate.cli.launch import guarded
 from evaluate.reporting import matlab, summary, tables
 from evaluate.running import journal
-from evaluate.running.dispatch import StudyInterrupted, run_tasks
+from evaluate.running.dispatch import JournalError, StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeResult
 from evaluate.running.executors import ExecutorError, add_executor_options, open_executor
 from evaluate.scoring.metrics import METRICS
@@ -260,8 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ExecutorError as exc:
         print(f"puma-eval: error: {exc}", file=sys.stderr)
         return 1
-    except journal.OutputError as exc:  # a file of --out in the way, found when writing it
-        print(f"puma-eval: error: {exc}", file=sys.stderr)
+    except (journal.OutputError, JournalError) as exc:  # a file of --out in the way, found
+        print(f"puma-eval: error: {exc}", file=sys.stderr)  # when writing it; a bad journal
         return 2
     except StudyInterrupted as stop:  # while compiling, before the study and its --out began
         print("puma-eval: interrupted before the study started", file=sys.stderr)

@@ -27,6 +27,8 @@ Nothing is lost:
 from __future__ import annotations
 
 import ctypes
+import hashlib
+import importlib.util
 import json
 import multiprocessing
 import os
@@ -39,6 +41,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -49,8 +52,9 @@ from evaluate.running.episode import EpisodeResult, EpisodeTask, run_task
 from evaluate.running.lockstep import DEFAULT_BATCH_SIZE, batches, run_batch
 from puma_env.jit import NUMBA_AVAILABLE
 
-__all__ = ["PARENT_POLL", "RETRIES", "UNITS_PER_WORKER", "StudyInterrupted", "journal_path",
-           "read_journal", "run_tasks", "task_key"]
+__all__ = ["CODE_SOURCES", "PARENT_POLL", "RETRIES", "UNITS_PER_WORKER", "JournalError",
+           "StudyInterrupted", "code_digest", "journal_line", "journal_path", "read_journal",
+           "run_identity", "run_tasks", "task_key"]
 
 #: Times a batch is submitted again after its worker died, before its episodes fail.
 RETRIES = 1
@@ -87,20 +91,139 @@ def task_key(task: EpisodeTask) -> str:
                        task.scenario.to_dict()], sort_keys=True, default=str)
 
 
-def read_journal(path: str | os.PathLike[str]) -> dict[str, EpisodeResult]:
-    """Task key -> result of every complete line of a journal (a torn last line is ignored)."""
+class JournalError(ValueError):
+    """A line of a journal that cannot be trusted: damaged, edited, of another run, or of the
+    same episode as an earlier line with another result; the message names the file, the
+    line and what is wrong, and says how to continue."""
+
+
+#: The package's code whose behaviour a journal's numbers come from: the world, the
+#: controllers (with their shipped gains and models), the judge's engine and its metrics.
+CODE_SOURCES = ("puma_env", "agents", "evaluate/running", "evaluate/scoring")
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+
+
+@cache
+def _package_digest() -> str:
+    digest = hashlib.sha256()
+    for folder in CODE_SOURCES:
+        for path in sorted((_PACKAGE_ROOT / folder).rglob("*")):
+            if path.is_file() and path.suffix in (".py", ".json", ".npz", ".zip"):
+                digest.update(str(path.relative_to(_PACKAGE_ROOT)).encode() + b"\0")
+                digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+def _plugin_digest(spec: str) -> str:
+    """SHA-256 of a plugin's source file: the ``.py`` file itself, or the file a module name
+    is found in (the spec's name alone when it is not found)."""
+    if spec.endswith(".py"):
+        origin: str | None = spec
+    else:
+        try:
+            found = importlib.util.find_spec(spec)
+        except (ImportError, ValueError):
+            found = None
+        origin = found.origin if found is not None else None
+    try:
+        return hashlib.sha256(Path(origin).read_bytes()).hexdigest() if origin else spec
+    except OSError:
+        return spec
+
+
+def code_digest(imports: Sequence[str] = ()) -> str:
+    """Digest of the code that produces a study's numbers: every source file of
+    :data:`CODE_SOURCES` and the source file of each plugin of ``imports``.
+
+    A digest of the sources, not a behavioural fingerprint (:mod:`evaluate.studies.provenance`
+    runs probe episodes, tens of seconds): it is computed in milliseconds at every run, and
+    it errs on the safe side, since an edit that changes no number (a comment) refuses a
+    resume too, where a resume across a change that does would mix two codes in one table.
+    A plugin's own imports are not followed.
+    """
+    digest = hashlib.sha256(_package_digest().encode())
+    for spec in sorted(set(imports)):
+        digest.update(f"\0{spec}\0{_plugin_digest(spec)}".encode())
+    return digest.hexdigest()
+
+
+def run_identity(tasks: Sequence[EpisodeTask]) -> str:
+    """A study's identity: a digest of every task (:func:`task_key`) and of its code
+    (:func:`code_digest` of the tasks' plugins)."""
+    digest = hashlib.sha256(code_digest(sorted({s for t in tasks for s in t.imports})).encode())
+    for task in tasks:
+        digest.update(task_key(task).encode())
+    return digest.hexdigest()
+
+
+def _checksum(run: str, task: str, result: Any) -> str:
+    return hashlib.sha256(json.dumps([run, task, result], sort_keys=True,
+                                     allow_nan=False).encode()).hexdigest()
+
+
+def journal_line(run: str, task: str, result: EpisodeResult) -> str:
+    """One journal line: the run's identity, the task's key, the result and the SHA-256 of
+    the three, with its newline."""
+    data = result.to_dict()
+    return json.dumps({"run": run, "task": task, "result": data,
+                       "sha256": _checksum(run, task, data)}, allow_nan=False) + "\n"
+
+
+def read_journal(path: str | os.PathLike[str], run: str | None = None
+                 ) -> dict[str, EpisodeResult]:
+    """Task key -> result of every line of a journal; a last line cut by a kill (no newline,
+    no valid checksum) is ignored, that episode runs again.
+
+    Every other line must be a line of :func:`journal_line` whose checksum matches, of the
+    run ``run`` (any run when None), and not the same task as an earlier line with another
+    result; anything else raises :class:`JournalError` naming the file and the line.
+    """
     done: dict[str, EpisodeResult] = {}
     try:
-        with open(path, encoding="utf-8") as fh:
-            for line in fh:
-                try:
-                    entry = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line cut by a kill: that episode runs again
-                done[entry["task"]] = EpisodeResult.from_dict(entry["result"])
+        with open(path, "rb") as fh:
+            raw = fh.read()
     except FileNotFoundError:
-        pass
+        return done
+    lines = raw.split(b"\n")
+    for number, line in enumerate(lines, start=1):
+        torn = number == len(lines)  # after the last newline: empty, or cut by a kill
+        if not line.strip():
+            continue
+        try:
+            task, result = _read_line(line, run)
+        except ValueError as exc:
+            if torn:
+                continue
+            raise JournalError(f"{path}, line {number}: {exc}; delete that line (its episode "
+                               "then runs again) and rerun with --resume") from None
+        if task in done and done[task] != result:
+            raise JournalError(f"{path}, line {number}: the episode of an earlier line again, "
+                               "with another result; delete the wrong one (or both: the "
+                               "episode then runs again) and rerun with --resume")
+        done[task] = result
     return done
+
+
+def _read_line(line: bytes, run: str | None) -> tuple[str, EpisodeResult]:
+    """The task key and result of a journal line, or a ValueError saying what is wrong."""
+    try:
+        entry = json.loads(line.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(entry, dict) or set(entry) != {"run", "task", "result", "sha256"}:
+        raise ValueError("not a journal line (a JSON object of run, task, result and sha256)")
+    if entry["sha256"] != _checksum(entry["run"], entry["task"], entry["result"]):
+        raise ValueError("its checksum does not match its content (the line was damaged or "
+                         "edited)")
+    if run is not None and entry["run"] != run:
+        raise ValueError("a line of another run (other episodes, controllers, gains or code)")
+    try:
+        return entry["task"], EpisodeResult.from_dict(entry["result"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"a result that cannot be read ({type(exc).__name__}: {exc})"
+                         ) from None
 
 
 def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool = False,
@@ -131,7 +254,8 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
         It is used, not shut down.
     journal : path, optional
         JSON-lines file: episodes already in it are not run again, every new one is
-        appended as it finishes.
+        appended as it finishes (:func:`journal_line`: with the study's identity,
+        :func:`run_identity`, and a checksum).
     on_result : callable, optional
         Called with each newly finished result.
     start_method : {"fork", "spawn", "forkserver"} or None
@@ -145,14 +269,18 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
     ------
     StudyInterrupted
         On SIGINT or SIGTERM, with the results so far (all of them already in the journal).
+    JournalError
+        A line of ``journal`` that is damaged, edited or of another study (:func:`read_journal`),
+        before anything runs.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     batched = NUMBA_AVAILABLE if batched is None else batched
     results: list[EpisodeResult | None] = [None] * len(tasks)
     keys = [task_key(t) for t in tasks] if journal is not None else []
+    run = run_identity(tasks) if journal is not None else ""
     if journal is not None:
-        done = read_journal(journal)
+        done = read_journal(journal, run)
         for i, key in enumerate(keys):
             results[i] = done.get(key)
     pending = [i for i, r in enumerate(results) if r is None]
@@ -169,8 +297,7 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
     def collect(index: int, result: EpisodeResult) -> None:
         results[index] = result
         if sink is not None:
-            sink.write(json.dumps({"task": keys[index], "result": result.to_dict()},
-                                  allow_nan=False) + "\n")
+            sink.write(journal_line(run, keys[index], result))
             sink.flush()
         if on_result is not None:
             on_result(result)
@@ -206,7 +333,8 @@ def run_tasks(tasks: Sequence[EpisodeTask], *, workers: int = 1, progress: bool 
 
 
 def _open_journal(path: str | os.PathLike[str]) -> Any:
-    """The journal opened for appending, a torn last line (from a kill) cut off first."""
+    """The journal opened for appending: a last line without its newline is given one when it
+    is whole (its checksum matches), cut off when a kill tore it."""
     with open(path, "ab+") as fh:
         fh.seek(0, os.SEEK_END)
         size = fh.tell()
@@ -215,8 +343,12 @@ def _open_journal(path: str | os.PathLike[str]) -> Any:
             tail = fh.read()
             if not tail.endswith(b"\n"):
                 cut = tail.rfind(b"\n")
-                fh.truncate(size - len(tail) + cut + 1 if cut >= 0 else
-                            (0 if size <= 65536 else size))
+                try:
+                    _read_line(tail[cut + 1:], None)
+                    fh.write(b"\n")
+                except ValueError:
+                    fh.truncate(size - len(tail) + cut + 1 if cut >= 0 else
+                                (0 if size <= 65536 else size))
     return open(path, "a", encoding="utf-8")
 
 

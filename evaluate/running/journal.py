@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import importlib.metadata
 import json
 import os
@@ -30,11 +29,11 @@ from typing import Any, Self
 
 from tqdm import tqdm
 
-from evaluate.running.dispatch import task_key
+from evaluate.running.dispatch import run_identity
 from evaluate.running.episode import EpisodeTask
 
 __all__ = ["JOURNAL", "LOCK_FILE", "MANIFEST_FILE", "RUN_FILE", "RUN_OUTPUTS",
-           "VERSIONED_PACKAGES", "OutputError", "RunDirectory", "claim", "git_commit", "identity",
+           "VERSIONED_PACKAGES", "OutputError", "RunDirectory", "claim", "git_commit",
            "machine", "record", "versions", "write_atomically"]
 
 #: The claim of a run on its directory: the command and the identity of its tasks.
@@ -56,14 +55,6 @@ VERSIONED_PACKAGES = ("puma-faulty", "numpy", "scipy", "gymnasium", "matplotlib"
 
 class OutputError(ValueError):
     """The ``--out`` directory cannot take this run; the message says why and what to do."""
-
-
-def identity(tasks: Sequence[EpisodeTask]) -> str:
-    """Digest of every task (controller, policy arguments, episode, seed, scenario)."""
-    digest = hashlib.sha256()
-    for task in tasks:
-        digest.update(task_key(task).encode())
-    return digest.hexdigest()
 
 
 class RunDirectory:
@@ -175,7 +166,8 @@ def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool
     out : Path
         The directory (created if missing).
     tasks : sequence of EpisodeTask
-        The run's episodes; their :func:`identity` is the run's.
+        The run's episodes; their identity and their code's
+        (:func:`evaluate.running.dispatch.run_identity`) are the run's.
     command : str
         The command line, stored in ``run.json``.
     resume : bool
@@ -201,7 +193,7 @@ def claim(out: Path, tasks: Sequence[EpisodeTask], command: str, *, resume: bool
             pass
     except OSError as exc:
         raise OutputError(f"--out {out} is not writable: {exc.strerror or exc}") from None
-    ours = identity(tasks)
+    ours = run_identity(tasks)
     _check(out, ours, resume=resume, overwrite=overwrite)  # before a lock file is made
     directory = RunDirectory(out, _lock(out))
     try:
