@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -68,3 +69,57 @@ def test_an_unreachable_scheduler_is_one_line(monkeypatch):
     with pytest.raises(executors.ExecutorError, match="cannot reach the Dask scheduler "
                                                       "tcp://127.0.0.1:1"), unreachable:
         pass
+
+
+def test_an_interrupted_tuning_leaves_no_trial_running_and_a_rerun_completes_it(
+        tmp_path, monkeypatch, capsys):
+    """SIGINT in the second round: its trials are failed for a retry, the exit is one line,
+    and the rerun reaches the budget of complete trials."""
+    optuna = pytest.importorskip("optuna")
+    from evaluate.cli import puma_tune
+    from evaluate.running import dispatch
+    from evaluate.studies.tuning.study import RETRIED, budget, open_storage
+
+    units = []
+    run_unit = dispatch._run_unit
+
+    def interrupted_second_round(*args, **kwargs):
+        units.append(1)
+        if len(units) == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # recorded by run_tasks' handler
+        return run_unit(*args, **kwargs)
+
+    monkeypatch.setattr(dispatch, "_run_unit", interrupted_second_round)
+    command = ["--controllers", "pid", "--seeds", "0", "--trials-per-dimension", "2",
+               "--batch-trials", "2", "--train-episodes", "1", "--duration", "0.05",
+               "--trials-only", "--quiet", "--out", str(tmp_path)]
+    assert puma_tune.main(command) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [("puma-tune: interrupted by SIGINT; the running trials were failed and are "
+                    "run again by the same command")]
+    study = optuna.load_study(study_name="tuned-s0-pid",
+                              storage=open_storage(tmp_path / "studies.journal"))
+    states = [t.state.name for t in study.trials]
+    assert "RUNNING" not in states and states.count("FAIL") == 2
+    assert all(RETRIED in t.user_attrs for t in study.trials if t.state.name == "FAIL")
+    monkeypatch.setattr(dispatch, "_run_unit", run_unit)
+    assert puma_tune.main(command) == 0
+    study = optuna.load_study(study_name="tuned-s0-pid",
+                              storage=open_storage(tmp_path / "studies.journal"))
+    assert sum(t.state.name == "COMPLETE" for t in study.trials) == budget("pid", 2)
+
+
+def test_a_running_trial_of_a_dead_worker_is_failed_and_run_again(tmp_path):
+    optuna = pytest.importorskip("optuna")
+    from evaluate.studies.tuning.study import RETRIED, fail_stale_trials
+
+    study = optuna.create_study()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    for pid in (int(dead), os.getpid()):
+        trial = study.ask()
+        trial.set_user_attr("host", socket.gethostname())
+        trial.set_user_attr("pid", pid)
+    assert fail_stale_trials(study) == [0]
+    assert [t.state.name for t in study.trials] == ["FAIL", "RUNNING"]
+    assert f"PID {dead}" in study.trials[0].user_attrs[RETRIED]

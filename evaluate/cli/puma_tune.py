@@ -11,6 +11,7 @@ import argparse
 import importlib.metadata
 import json
 import shlex
+import signal
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -20,6 +21,8 @@ from typing import Any
 
 from agents.gain_sets import GainSet
 from agents.registry import available, import_plugins
+from evaluate.cli.launch import guarded
+from evaluate.running.dispatch import StudyInterrupted
 from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
 from evaluate.studies.tuning.objective import (CONDITIONS, EFFORT_DESCRIPTION, ENCODER_NOISE,
                                                NOMINAL_BOUND, NOMINAL_SETTLE_TIME,
@@ -149,7 +152,24 @@ def _record(argv: Sequence[str], args: argparse.Namespace, study_name: str,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``puma-tune`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    """Run ``puma-tune`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    SIGINT or SIGTERM at any moment ends it with one line and status 130 or 143; the trials
+    then running are failed for a retry (:data:`evaluate.studies.tuning.study.RETRIED`), so
+    none is left RUNNING and the same command run again finishes the study with its budget
+    of complete trials.
+    """
+    try:
+        return guarded("puma-tune", lambda: _main(argv))
+    except StudyInterrupted as stop:
+        print(f"puma-tune: interrupted by {signal.Signals(stop.signal_number).name}; the "
+              "running trials were failed and are run again by the same command",
+              file=sys.stderr)
+        return 128 + stop.signal_number
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """:func:`main` itself."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
+import socket
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -28,9 +30,10 @@ from evaluate.studies.tuning.objective import (EFFORT_DESCRIPTION, NOMINAL_BOUND
 from evaluate.studies.tuning.space import (default_point, distributions, search_space, suggest,
                                            widened)
 
-__all__ = ["DEFAULT_BATCH_TRIALS", "MAX_WIDENINGS", "OptimizationLog", "Stage",
-           "TRIALS_PER_DIMENSION", "WIDENING_SHARE", "budget", "budget_rule", "completed", "is_feasible",
-           "open_storage", "open_study", "optimize", "study_config"]
+__all__ = ["DEFAULT_BATCH_TRIALS", "MAX_WIDENINGS", "RETRIED", "STALE_AFTER_S",
+           "TRIALS_PER_DIMENSION", "WIDENING_SHARE", "OptimizationLog", "Stage", "budget",
+           "budget_rule", "completed", "fail_stale_trials", "is_feasible", "open_storage",
+           "open_study", "optimize", "study_config"]
 
 #: Trials asked per controller in each batched round, by default.
 DEFAULT_BATCH_TRIALS = 8
@@ -40,6 +43,12 @@ TRIALS_PER_DIMENSION = 12
 WIDENING_SHARE = 1 / 3
 #: At most this many widened stages follow the first.
 MAX_WIDENINGS = 2
+#: Seconds after which a RUNNING trial whose process cannot be checked (another host's, or
+#: one without a PID) is failed as stale, and run again.
+STALE_AFTER_S = 6 * 3600.0
+#: The user attribute of a trial failed because its run stopped (an interrupt, a killed
+#: worker): why. Such a trial does not count in the budget, so a rerun runs it again.
+RETRIED = "retried"
 
 
 
@@ -209,48 +218,57 @@ def optimize(stages: dict[str, Stage], sets: ScenarioSets, *, seed: int, storage
     whose budget is spent is followed by a widened one when its best trial sits near a bound
     (:func:`_widen`), the same rule for every controller.
     """
-    from optuna.trial import TrialState
-
     log = OptimizationLog()
     start = time.perf_counter()
-    steps = sum(s.num_steps for s, _ in sets.train) + sets.nominal.num_steps
-    while True:
-        asked = []
+    while _round(stages, sets, log, seed=seed, storage=storage, batch_trials=batch_trials,
+                 worker=worker, multi_objective=multi_objective,
+                 trials_per_dimension=trials_per_dimension, say=say):
+        pass
+    log.wall_time_s = time.perf_counter() - start
+    return log
+
+
+def _round(stages: dict[str, Stage], sets: ScenarioSets, log: OptimizationLog, *, seed: int,
+           storage: Any, batch_trials: int, worker: int, multi_objective: bool,
+           trials_per_dimension: int, say: Any) -> bool:
+    """One round of :func:`optimize`: trials asked, scored and told, or the stages widened;
+    False when there is nothing left to do.
+
+    Whatever stops the round (an interrupt above all), the trials it asked and did not tell
+    are failed for a retry (:func:`_give_back`): none is left RUNNING.
+    """
+    from optuna.trial import TrialState
+
+    asked = []
+    told: set[int] = set()
+    try:
         for controller, stage in stages.items():
-            started = len(stage.study.get_trials(deepcopy=False, states=(
-                TrialState.COMPLETE, TrialState.RUNNING, TrialState.FAIL, TrialState.PRUNED)))
+            fail_stale_trials(stage.study)
+            started = sum(RETRIED not in t.user_attrs for t in stage.study.get_trials(
+                deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING,
+                                        TrialState.FAIL, TrialState.PRUNED)))
             room = min(batch_trials, stage.trials - started)
             if room <= 0:
                 continue
             stage.study.sampler = _sampler(seed, worker, len(stage.study.trials))
             for _ in range(room):
                 trial = stage.study.ask()
+                asked.append((controller, stage.study, trial, {}))
+                trial.set_user_attr("host", socket.gethostname())
+                trial.set_user_attr("pid", os.getpid())
                 try:
                     gains = gains_class_of(controller).from_multipliers(
                         suggest(trial, stage.space))
                 except ValueError as exc:  # a search space that reaches invalid gains
                     trial.set_user_attr("error", str(exc))
                     stage.study.tell(trial, state=TrialState.FAIL)
+                    asked.pop()
                     continue
-                asked.append((controller, stage.study, trial, gains.to_dict()))
+                asked[-1] = (controller, stage.study, trial, gains.to_dict())
         if not asked:
-            grown = {c: _widen(stage, storage, sets, multi_objective, trials_per_dimension)
-                     for c, stage in stages.items()
-                     if len(completed(stage.study)) >= stage.trials}
-            grown = {c: g for c, g in grown.items() if g is not None}
-            if not grown:
-                break
-            for controller, stage in grown.items():
-                log.widenings.setdefault(controller, []).append(
-                    {"study": stage.study.study_name, "trials": stage.trials,
-                     "space": {k: asdict(t) for k, t in stage.space.items()}})
-                if say is not None:
-                    changed = [k for k in stage.space if stage.space[k] != stages[controller].space[k]]
-                    print(f"puma-tune: {controller}: best trial near the edge of "
-                          f"{', '.join(changed)}; widened (stage {stage.widening})", file=say,
-                          flush=True)
-            stages.update(grown)
-            continue
+            return _widen_all(stages, sets, log, storage=storage,
+                              multi_objective=multi_objective,
+                              trials_per_dimension=trials_per_dimension, say=say)
         round_start = time.perf_counter()
         scores, _ = score_candidates([(c, g) for c, _, _, g in asked], sets.train, sets.nominal)
         for (controller, study, trial, _), score in zip(asked, scores):
@@ -261,16 +279,91 @@ def optimize(stages: dict[str, Stage], sets: ScenarioSets, *, seed: int, storage
             trial.set_constraint("nominal_bound", score.nominal_error - NOMINAL_BOUND)
             study.tell(trial, [score.objective, score.effort] if multi_objective
                        else score.objective)
-        log.rounds += 1
-        log.trials += len(asked)
-        log.episodes += len(asked) * (len(sets.train) + 1)
-        log.arm_steps += len(asked) * steps
+            told.add(trial.number)
+    except BaseException as stop:  # re-raised, after the trials are given back
+        for _, study, trial, _ in asked:
+            if trial.number not in told:
+                _give_back(study, trial, f"its run stopped ({type(stop).__name__})")
+        raise
+    log.rounds += 1
+    log.trials += len(asked)
+    log.episodes += len(asked) * (len(sets.train) + 1)
+    log.arm_steps += len(asked) * (sum(s.num_steps for s, _ in sets.train)
+                                   + sets.nominal.num_steps)
+    if say is not None:
+        print(f"puma-tune: round {log.rounds}: {len(asked)} trials "
+              f"({len(asked) * (len(sets.train) + 1)} episodes) in "
+              f"{time.perf_counter() - round_start:.1f} s", file=say, flush=True)
+    return True
+
+
+def _widen_all(stages: dict[str, Stage], sets: ScenarioSets, log: OptimizationLog, *,
+               storage: Any, multi_objective: bool, trials_per_dimension: int,
+               say: Any) -> bool:
+    """Replace every stage whose budget is spent by its widened stage (:func:`_widen`);
+    False when none is."""
+    grown = {c: _widen(stage, storage, sets, multi_objective, trials_per_dimension)
+             for c, stage in stages.items()
+             if len(completed(stage.study)) >= stage.trials}
+    grown = {c: g for c, g in grown.items() if g is not None}
+    for controller, stage in grown.items():
+        log.widenings.setdefault(controller, []).append(
+            {"study": stage.study.study_name, "trials": stage.trials,
+             "space": {k: asdict(t) for k, t in stage.space.items()}})
         if say is not None:
-            print(f"puma-tune: round {log.rounds}: {len(asked)} trials "
-                  f"({len(asked) * (len(sets.train) + 1)} episodes) in "
-                  f"{time.perf_counter() - round_start:.1f} s", file=say, flush=True)
-    log.wall_time_s = time.perf_counter() - start
-    return log
+            changed = [k for k in stage.space if stage.space[k] != stages[controller].space[k]]
+            print(f"puma-tune: {controller}: best trial near the edge of "
+                  f"{', '.join(changed)}; widened (stage {stage.widening})", file=say,
+                  flush=True)
+    stages.update(grown)
+    return bool(grown)
+
+
+def _give_back(study: Any, trial: Any, why: str) -> None:
+    """Fail ``trial`` (live or frozen) for a retry: marked :data:`RETRIED` with ``why``, so
+    it does not count in the budget; an enqueued trial (the defaults) is enqueued again."""
+    from optuna.trial import TrialState
+
+    storage = study._storage  # a study's storage: no public accessor in Optuna
+    storage.set_trial_user_attr(trial._trial_id, RETRIED, why)
+    fixed = storage.get_trial(trial._trial_id).system_attrs.get("fixed_params")
+    study.tell(trial.number, state=TrialState.FAIL)
+    if fixed is not None:
+        study.enqueue_trial(fixed)
+
+
+def fail_stale_trials(study: Any, now: float | None = None) -> list[int]:
+    """Fail for a retry every RUNNING trial of ``study`` whose process is gone: one of this
+    host whose PID is dead, or one older than :data:`STALE_AFTER_S` whose process cannot be
+    checked (another host's, or without a PID); returns their numbers."""
+    from optuna.trial import TrialState
+
+    now = time.time() if now is None else now
+    host = socket.gethostname()
+    stale = []
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        pid = trial.user_attrs.get("pid")
+        if trial.user_attrs.get("host") == host and isinstance(pid, int):
+            gone = not _alive(pid)
+            why = f"its worker (PID {pid} on {host}) is gone"
+        else:
+            started = trial.datetime_start.timestamp() if trial.datetime_start else now
+            gone = now - started > STALE_AFTER_S
+            why = f"RUNNING for more than {STALE_AFTER_S:g} s"
+        if gone:
+            _give_back(study, trial, why)
+            stale.append(trial.number)
+    return stale
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def completed(study: Any) -> list[Any]:
