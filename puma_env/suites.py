@@ -14,8 +14,10 @@ content) names the content; :func:`load` checks the file against the digest stor
 
 How a suite is made: :data:`RECIPES` says, per suite, which families it has and how each is
 drawn (fixed seeds); ``python -m puma_env.suites build NAME`` draws them once and writes the
-data file; the file is what :func:`load` reads. A released suite (in :data:`RELEASED`) is never
-built again (``build`` refuses); its recipe stays as the record of how it was drawn.
+data file; the file is what :func:`load` reads. A released suite (in :data:`RELEASED`, with
+its digest written in the code) is never built again (``build`` refuses), and a file that does
+not match the digest of :data:`RELEASED` is refused; its recipe stays as the record of how it
+was drawn.
 
 Adding a family to a suite not yet released is one :class:`FamilyRecipe` in its entry of
 :data:`RECIPES`, then ``python -m puma_env.suites build NAME`` and the new digest in
@@ -46,6 +48,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -60,8 +63,13 @@ __all__ = ["FTC_V1_ENCODER_NOISE", "RECIPES", "RELEASED", "SUITE_DATA", "Family"
 
 #: Where the suites' content is stored (package data), one ``<name>.json`` per suite.
 SUITE_DATA = Path(__file__).resolve().parent / "suite_data"
-#: Suites released: frozen for good (``build`` refuses to write them again).
-RELEASED: frozenset[str] = frozenset({"ftc-v1"})
+#: Suites released, each with the digest of its content (:meth:`Suite.checksum`): frozen for
+#: good. The digest is written here, in the code, so a data file that does not match it is
+#: refused even when the digest stored in the file was recomputed; ``build`` refuses to write
+#: a released suite again.
+RELEASED: Mapping[str, str] = MappingProxyType({
+    "ftc-v1": "7643c2e2b3cfa4681f2cc5f529e689a13dbf7344eb94015b43fb3f08f081ba70",
+})
 #: Encoder-level measurement noise of ``paper-noisy`` (rad, rad/s): the values of
 #: ``evaluate.studies.tuning.objective.ENCODER_NOISE`` when ftc-v1 was drawn, written out here since a suite
 #: must not follow a later change of that constant (nor depend on the judge's package).
@@ -180,21 +188,35 @@ def data_path(name: str) -> Path:
 
 def load(name: str) -> Suite:
     """The suite ``name`` (:func:`names`), read from its data file and checked against the
-    digest stored in it (a file edited by hand is refused).
+    digest stored in it and, for a released suite, against the digest of :data:`RELEASED`
+    (a file edited by hand is refused, its stored digest recomputed or not).
 
     Raises
     ------
     ValueError
-        An unknown name, or a file whose content does not match its digest.
+        An unknown name, a file that cannot be read as a suite, or a file whose content does
+        not match its digest; the message names the suite and the file, in one line.
     """
     if name not in names():
         raise ValueError(f"unknown suite {name!r}; available: {names()}")
-    data = json.loads(data_path(name).read_text(encoding="utf-8"))
-    suite = Suite.from_dict(data)
-    if suite.checksum() != data.get("sha256"):
-        raise ValueError(f"suite {name!r}: the content of {data_path(name)} does not match its "
-                         f"sha256 {data.get('sha256')!r} (got {suite.checksum()}): a suite is "
-                         "never edited, a change is a new suite")
+    path = data_path(name)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        suite = Suite.from_dict(data)
+        stored = data.get("sha256")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError,
+            AttributeError, ValueError) as exc:
+        raise ValueError(f"suite {name!r}: {path} is not a suite file "
+                         f"({type(exc).__name__}: {exc})") from None
+    checksum = suite.checksum()
+    if checksum != stored:
+        raise ValueError(f"suite {name!r}: the content of {path} does not match its "
+                         f"sha256 {stored!r} (got {checksum}): a suite is never edited, a "
+                         "change is a new suite")
+    if name in RELEASED and checksum != RELEASED[name]:
+        raise ValueError(f"suite {name!r}: the content of {path} is not the released suite "
+                         f"(sha256 {checksum}, released {RELEASED[name]}): a suite is never "
+                         "edited, a change is a new suite")
     return suite
 
 

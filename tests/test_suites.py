@@ -102,7 +102,7 @@ def test_a_written_suite_loads_back_and_a_tampered_one_is_refused(tmp_path, monk
         suites.load("tiny-v1")
     with pytest.raises(ValueError, match="unknown suite"):
         suites.load("ftc-v1")
-    monkeypatch.setattr(suites, "RELEASED", frozenset({"tiny-v1"}))
+    monkeypatch.setattr(suites, "RELEASED", {"tiny-v1": tiny.checksum()})
     with pytest.raises(ValueError, match="released"):
         suites.write(tiny)
 

@@ -384,7 +384,10 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
     scored and printed as one leaderboard (:mod:`evaluate.studies.leaderboard`); ``--out DIR`` adds
     ``leaderboard.json`` and ``leaderboard.md``. An interrupted run writes no leaderboard
     (every score needs every episode): ``--resume`` finishes it."""
-    suite = suites.load(args.suite)
+    try:
+        suite = suites.load(args.suite)
+    except ValueError as exc:
+        parser.error(str(exc))
     episodes = suite.episodes()
     if args.duration is not None:
         episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
