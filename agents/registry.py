@@ -7,6 +7,7 @@ order is the order of ``puma-eval``'s rows, and each registered class says how i
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import sys
@@ -21,7 +22,7 @@ from puma_env.dynamics import ArmModel
 from puma_env.scenario import PlantLimits
 
 __all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "make",
-           "presentation", "register"]
+           "plugin_module_name", "presentation", "register"]
 
 _REGISTRY: dict[str, Callable[..., Any]] = {}
 
@@ -46,23 +47,48 @@ def import_plugins(specs: Sequence[str]) -> None:
 
     Such a module registers its controllers with :func:`register` when imported; a study's
     tasks carry their plugins, so a worker process (fork, spawn or forkserver, or a cluster's
-    worker) imports them before building a policy. A file is imported under its stem as the
-    module name, so the objects it defines can be pickled to and from worker processes.
+    worker) imports them before building a policy. A file is imported under a name of its own
+    (:func:`plugin_module_name`), so a plugin named ``agents.py`` or ``json.py`` shadows
+    nothing, and every process gives it the same name, so the objects it defines can be
+    pickled to and from worker processes.
+
+    Raises
+    ------
+    ImportError
+        A file that cannot be loaded, or a plugin that calls ``sys.exit`` while imported
+        (a plugin does not end the command).
     """
     for spec in specs:
         if spec in _PLUGINS:
             continue
-        if spec.endswith(".py"):
-            path = Path(spec).resolve()
-            module_spec = importlib.util.spec_from_file_location(path.stem, path)
-            if module_spec is None or module_spec.loader is None:
-                raise ImportError(f"cannot load {path}")
-            module = importlib.util.module_from_spec(module_spec)
-            sys.modules[path.stem] = module
-            module_spec.loader.exec_module(module)
-        else:
-            importlib.import_module(spec)
+        try:
+            if spec.endswith(".py"):
+                path = Path(spec).resolve()
+                name = plugin_module_name(path)
+                module_spec = importlib.util.spec_from_file_location(name, path)
+                if module_spec is None or module_spec.loader is None:
+                    raise ImportError(f"cannot load {path}")
+                module = importlib.util.module_from_spec(module_spec)
+                sys.modules[name] = module
+                try:
+                    module_spec.loader.exec_module(module)
+                except BaseException:
+                    del sys.modules[name]
+                    raise
+            else:
+                importlib.import_module(spec)
+        except SystemExit as exc:
+            raise ImportError(f"{spec} called sys.exit({exc.code!r}) while imported") from None
         _PLUGINS.add(spec)
+
+
+def plugin_module_name(path: Path) -> str:
+    """The module name a plugin file is imported under: its stem and a digest of its full
+    path, in a namespace no other module uses (``puma_plugin_agents_1a2b3c4d`` for a file
+    ``agents.py``)."""
+    tag = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:8]
+    stem = "".join(c if c.isalnum() else "_" for c in path.stem)
+    return f"puma_plugin_{stem}_{tag}"
 
 
 def available() -> list[str]:

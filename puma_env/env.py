@@ -23,7 +23,7 @@ from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
 __all__ = ["BACKENDS", "MAX_REWARD_WEIGHT", "REGISTERED_EPISODE_STEPS", "PumaFaultyEnv",
-           "RewardWeights", "apply_overrides", "observation_space", "require_torque_limit",
+           "RewardWeights", "apply_overrides", "check_action", "observation_space", "require_torque_limit",
            "resolve_backend", "reward_weights_from", "warn_registered_cut"]
 
 BACKENDS = ("auto", "numba", "numpy")
@@ -119,6 +119,18 @@ def resolve_backend(backend: str, model: ArmModel, integrator: str) -> bool:
     if backend == "numba" and not compilable:
         raise ValueError("backend='numba' compiles only model='akb1986' with integrator='rk4'")
     return backend != "numpy" and compilable and jit.NUMBA_AVAILABLE
+
+
+def check_action(action: Any) -> FloatArray:
+    """``action`` as the env takes it: three finite joint torques (N m), or a ValueError
+    saying what it is instead (the judge's batched path checks a controller's output with
+    it too, so both paths refuse the same actions with the same words)."""
+    command = np.asarray(action, dtype=np.float64)
+    if command.shape != (3,):
+        raise ValueError(f"action must have shape (3,) (joint torques in N m), got {command.shape}")
+    if not all(map(math.isfinite, command.tolist())):
+        raise ValueError(f"action must be finite, got {command.tolist()} (NaN or inf torque)")
+    return command
 
 
 class PumaFaultyEnv(gym.Env):
@@ -340,11 +352,7 @@ class PumaFaultyEnv(gym.Env):
         return obs, info
 
     def step(self, action: Any) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
-        command = np.asarray(action, dtype=np.float64)
-        if command.shape != (3,):
-            raise ValueError(f"action must have shape (3,) (joint torques in N m), got {command.shape}")
-        if not all(map(math.isfinite, command.tolist())):
-            raise ValueError(f"action must be finite, got {command.tolist()} (NaN or inf torque)")
+        command = check_action(action)
         out = np.empty((1, layout.OUT_SIZE))
         if self._compiled:  # the whole step in one compiled call
             self._arms.step(command.reshape(1, 3), out)

@@ -112,7 +112,7 @@ class Family:
                              for scenario, seed in self.entries]}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "Family":
+    def from_dict(cls, data: Mapping[str, Any]) -> Family:
         return cls(str(data["name"]), str(data["description"]),
                    tuple((dict(e["scenario"]), int(e["seed"])) for e in data["episodes"]))
 
@@ -165,7 +165,7 @@ class Suite:
         return hashlib.sha256(canonical_json(self.to_dict()).encode("ascii")).hexdigest()
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "Suite":
+    def from_dict(cls, data: Mapping[str, Any]) -> Suite:
         return cls(str(data["name"]), int(data["version"]), str(data["description"]),
                    tuple(Family.from_dict(f) for f in data["families"]))
 

@@ -106,3 +106,11 @@ def test_policies(monkeypatch):
     for name, factory in TEST_POLICIES.items():
         monkeypatch.setitem(agents.registry._REGISTRY, name, factory)
     return list(TEST_POLICIES)
+
+
+@pytest.fixture
+def own_registry(monkeypatch):
+    """Controllers and plugins registered during one test are forgotten after it (a plugin
+    file's ``register`` would otherwise join the default rows of every later test)."""
+    monkeypatch.setattr(agents.registry, "_REGISTRY", dict(agents.registry._REGISTRY))
+    monkeypatch.setattr(agents.registry, "_PLUGINS", set(agents.registry._PLUGINS))

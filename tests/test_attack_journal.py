@@ -81,7 +81,7 @@ def test_a_lost_last_newline_keeps_the_record_and_a_torn_line_runs_again(tmp_pat
     assert len(seen) == 1 and journal.read_text().splitlines() == lines[0]
 
 
-def test_a_resume_across_a_change_of_a_plugins_code_is_refused(capsys, tmp_path):
+def test_a_resume_across_a_change_of_a_plugins_code_is_refused(capsys, tmp_path, own_registry):
     plugin = tmp_path / "my_pd_plugin.py"
     source = textwrap.dedent('''
         from agents.registry import register

@@ -9,8 +9,9 @@ values (docs/evaluation.md, "Command line").
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -24,7 +25,7 @@ from puma_env.scenario import Scenario
 
 __all__ = ["DEFAULT_GAINS", "MAX_EPISODES", "add_gain_options", "check_arguments",
            "controllers", "default_controllers", "gain_kwargs", "gain_rows", "gain_set_caption",
-           "import_plugin", "load_scenario", "split"]
+           "import_plugin", "load_scenario", "split", "usage_errors"]
 
 #: Most episodes of a Monte Carlo study: their results (a few kB each, per controller) are
 #: held in memory for the tables.
@@ -42,6 +43,16 @@ def default_controllers() -> list[str]:
 def split(text: str) -> list[str]:
     """The items of a comma-separated list, stripped, empty ones left out."""
     return [item.strip() for item in text.split(",") if item.strip()]
+
+
+@contextlib.contextmanager
+def usage_errors(parser: argparse.ArgumentParser, option: str) -> Iterator[None]:
+    """Within the block, a ValueError (a scenario's field refused, say, for a
+    ``--duration`` below the control step) is the usage error ``option: message``."""
+    try:
+        yield
+    except ValueError as exc:
+        parser.error(f"{option}: {exc}")
 
 
 # --- gains: shipped or file gain sets, and one-off overrides ----------------------------------
@@ -146,7 +157,7 @@ def import_plugin(spec: str, parser: argparse.ArgumentParser) -> None:
     try:
         agents.registry.import_plugins([spec])
     except Exception as exc:  # noqa: BLE001 - any failure of the user's code is a usage error
-        parser.error(f"--import {spec}: {type(exc).__name__}: {exc}")
+        parser.error(f"--import {spec}: {type(exc).__name__}: {exc}")  # sys.exit: ImportError
 
 
 def load_scenario(spec: str, parser: argparse.ArgumentParser) -> Scenario:
@@ -185,6 +196,10 @@ def controllers(args: argparse.Namespace, parser: argparse.ArgumentParser,
     """
     registered = agents.registry.available()
     named = split(args.controllers) if args.controllers else None
+    twice = sorted({n for n in named or () if named.count(n) > 1})
+    if twice:
+        parser.error(f"--controllers {args.controllers!r} names {', '.join(twice)} more than "
+                     "once")
     unknown = [n for n in named or () if n not in registered and n != "sac"]
     if unknown:
         parser.error(f"unknown controller(s) {unknown}; registered: {registered}")

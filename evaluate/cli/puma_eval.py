@@ -295,12 +295,15 @@ def _evaluate(argv: Sequence[str] | None, held: contextlib.ExitStack) -> int:
         if args.scenario is not None:
             parser.error("--episodes draws its scenarios from scenarios.randomized; "
                          "leave out --scenario")
-        study = montecarlo.sample_scenarios(args.seed, args.episodes, duration=args.duration)
+        with eval_options.usage_errors(parser, "--duration"):
+            study = montecarlo.sample_scenarios(args.seed, args.episodes,
+                                                duration=args.duration)
         scenario_label = "randomized"
     else:
         scenario = eval_options.load_scenario(args.scenario or "paper", parser)
         if args.duration is not None:
-            scenario = scenario.truncated(args.duration)
+            with eval_options.usage_errors(parser, "--duration"):
+                scenario = scenario.truncated(args.duration)
         study = [(scenario, args.seed)]
         scenario_label = scenario.name
     controllers, policy_kwargs = eval_options.controllers(args, parser, say)
@@ -390,7 +393,8 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
         parser.error(str(exc))
     episodes = suite.episodes()
     if args.duration is not None:
-        episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
+        with eval_options.usage_errors(parser, "--duration"):
+            episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
     controllers, policy_kwargs = eval_options.controllers(args, parser, say)
     rows = eval_options.gain_rows(args, parser, controllers, policy_kwargs, say)
     _compile_kernels([(s, seed) for _, s, seed in episodes[:1]], controllers, policy_kwargs,

@@ -184,6 +184,8 @@ def _main(argv: Sequence[str] | None) -> int:
         parser.error("puma-tune needs Optuna: pip install -e \".[tune]\"")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if len(set(controllers)) != len(controllers):
+        parser.error(f"--controllers {args.controllers!r} names a controller more than once")
     for controller in controllers:
         if controller not in available():
             parser.error(f"unknown controller {controller!r}; registered: {available()}")
@@ -206,9 +208,12 @@ def _main(argv: Sequence[str] | None) -> int:
     total_start = time.perf_counter()
     sets, stages, logs = {}, {}, {}
     for seed in args.seeds:
-        sets[seed] = scenario_sets(seed, args.train_episodes, args.validation_episodes,
-                                   args.test_episodes, conditions=args.conditions,
-                                   duration=args.duration)
+        try:
+            sets[seed] = scenario_sets(seed, args.train_episodes, args.validation_episodes,
+                                       args.test_episodes, conditions=args.conditions,
+                                       duration=args.duration)
+        except ValueError as exc:  # a field of the episodes refused (--duration below dt)
+            parser.error(f"--duration: {exc}")
         try:
             stages[seed] = {c: open_study(c, storage, sets[seed], prefix=f"{prefix}-s{seed}",
                                           multi_objective=args.multi_objective,

@@ -138,7 +138,7 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
             recorder.step(obs, reward, info)
             if terminated or truncated:
                 break
-    except Exception as exc:  # noqa: BLE001 - the judge reports a failing policy, see above
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the judge reports a failing policy, see above
         error = f"{type(exc).__name__}: {exc}"
     return recorder.trajectory(
         controller=label,
@@ -280,7 +280,7 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
     try:
         policy = agents.registry.make(task.controller, limits=task.scenario.limits,
                                       **task.policy_kwargs)
-    except Exception as exc:  # noqa: BLE001 - reported in the result's row
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - reported in the result's row
         return EpisodeResult(task.controller, task.episode, "failed", None, 0.0,
                              error=f"{type(exc).__name__}: {exc}")
     trajectory = run_episode(env, policy, seed=task.seed, name=task.controller)

@@ -33,6 +33,7 @@ from agents.policies import is_batched
 from evaluate.running.episode import (EpisodeResult, EpisodeTask, TrajectoryRecorder,
                                       _policy_identity)
 from evaluate.scoring.online import RunningMetrics
+from puma_env.env import check_action
 from puma_env.typing import BoolArray, FloatArray, IntArray
 from puma_env.vector_env import PumaFaultyVectorEnv, arm_info
 
@@ -87,9 +88,15 @@ class _Controller:
                 each.reset()
 
     def act(self, obs: FloatArray, running: BoolArray, torque: FloatArray,
-            errors: dict[int, str]) -> None:
-        """Write the torques of this controller's arms into ``torque``; an exception fails the
-        running arms it concerns (into ``errors``), whose torques stay zero."""
+            errors: dict[int, str], alone: set[int]) -> None:
+        """Write the torques of this controller's arms into ``torque``.
+
+        A policy of one arm that raises, or returns anything but three torques, fails that
+        arm (into ``errors``). A batched policy that does so for several running arms cannot
+        say which arm it was: those arms go into ``alone``, to be run again one by one, so
+        an arm fails exactly when it would alone, whatever else shares its batch (the
+        results never depend on ``--workers``). The torques of failed arms stay zero.
+        """
         rows = self.rows
         if self.batched:
             try:
@@ -97,15 +104,18 @@ class _Controller:
                 if u.shape != (len(rows), 3):
                     raise ValueError(f"torques must have shape ({len(rows)}, 3), got {u.shape}")
                 torque[rows] = u
-            except Exception as exc:  # noqa: BLE001 - fails the running episodes, reported
-                for i in rows[running[rows]]:
-                    errors[int(i)] = f"{type(exc).__name__}: {exc}"
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails the running episodes, reported
+                live = [int(i) for i in rows[running[rows]]]
+                if len(live) > 1:
+                    alone.update(live)
+                elif live:
+                    errors[live[0]] = f"{type(exc).__name__}: {exc}"
             return
         for policy, i in zip(self.policies, rows):
             if running[i]:
                 try:
-                    torque[i] = policy.act(obs[i])
-                except Exception as exc:  # noqa: BLE001 - fails this episode, reported
+                    torque[i] = check_action(policy.act(obs[i]))
+                except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails this episode, reported
                     errors[int(i)] = f"{type(exc).__name__}: {exc}"
 
 
@@ -134,7 +144,9 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     -------
     list of EpisodeResult
         As :func:`evaluate.running.episode.run_task` gives them. A policy that cannot be built fails
-        its episodes; one that raises fails its episodes still running at that step.
+        its episodes; one that raises, or returns anything but finite torques of the right
+        shape, fails the episode it does so for: a batched policy's episodes still running
+        when it raises are run again one by one, so each fails or not as it would alone.
     """
     n = len(tasks)
     if n == 0:
@@ -167,7 +179,7 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     for rows in _controller_rows(tasks):
         try:
             controller = _Controller(tasks[rows[0]], rows)
-        except Exception as exc:  # noqa: BLE001 - reported in the results' rows
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - reported in the results' rows
             for i in rows:
                 finish(int(i), EpisodeResult(tasks[i].controller, tasks[i].episode, "failed",
                                              None, 0.0, error=f"{type(exc).__name__}: {exc}"))
@@ -202,6 +214,7 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
                                 trajectory=trajectory))
 
     steps = 0
+    alone: set[int] = set()  # arms of a batched policy that raised: run again one by one
     while running.any():
         steps += 1
         if steps % 100 == 0:
@@ -210,12 +223,15 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
                 break
         torque = np.zeros((n, 3))
         for controller in controllers:
-            controller.act(obs, running, torque, errors)
+            controller.act(obs, running, torque, errors, alone)
+        running[list(alone)] = False  # frozen, without a result until run alone
         finite = np.isfinite(torque).all(axis=1)
         if not finite.all():
             for i in np.flatnonzero(running & ~finite):
-                errors.setdefault(int(i), "ValueError: action must be finite, got "
-                                          f"{torque[i].tolist()} (NaN or inf torque)")
+                try:
+                    check_action(torque[i])
+                except ValueError as exc:
+                    errors.setdefault(int(i), f"ValueError: {exc}")
             torque[~finite] = 0.0
         for i in [i for i in errors if running[i]]:
             end(i, "failed")
@@ -234,6 +250,12 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
         if done.any():
             for i in np.flatnonzero(done):
                 end(int(i), "ok")
+    for i in sorted(alone):
+        if stopping is not None and stopping():
+            break
+        (result,) = run_batch([tasks[i]], stopping=stopping)
+        if result is not None:
+            finish(i, result)
     return results  # type: ignore[return-value]
 
 
