@@ -12,7 +12,7 @@ from typing import Any
 from puma_env import validation
 from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance
-from puma_env.faults import FAULT_KINDS, ActuatorFault, fault_from_dict
+from puma_env.faults import FAULT_KINDS, TIME_TOLERANCE, ActuatorFault, fault_from_dict
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 from puma_env.sensors import (MAX_DELAY_STEPS, SENSOR_FAULT_KINDS, SensorFault, SensorNoise,
@@ -35,9 +35,11 @@ DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
 DEFAULT_DT = 1e-3
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
+#: How far (in steps) duration / dt may lie from a whole number: floating-point rounding only.
+STEP_TOLERANCE = 1e-6
 
 __all__ = ["DEFAULT_DT", "DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG",
-           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "PlantLimits", "Scenario"]
+           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "STEP_TOLERANCE", "PlantLimits", "Scenario"]
 
 
 @dataclass(frozen=True)
@@ -163,9 +165,15 @@ class Scenario:
                                    reason=f"from one step to {MAX_STEPS:,} steps of dt")
         torque_limit = validation.vector3("torque_limit", self.torque_limit, 0.0, MAX_TORQUE,
                                           open_low=True, unit="N m")
-        faults = _events("faults", self.faults, ActuatorFault, FAULT_KINDS, duration)
+        steps = duration / dt
+        if abs(steps - round(steps)) > STEP_TOLERANCE:
+            raise validation.FieldError(
+                "duration", f"must be a whole number of control steps of dt = {dt:g} s, got "
+                            f"{duration!r} ({steps:.6g} steps)")
+        last_step = (round(steps) - 1) * dt
+        faults = _events("faults", self.faults, ActuatorFault, FAULT_KINDS, dt, last_step)
         sensor_faults = _events("sensor_faults", self.sensor_faults, SensorFault,
-                                SENSOR_FAULT_KINDS, duration)
+                                SENSOR_FAULT_KINDS, dt, last_step)
         resolution = validation.vector3("encoder_resolution", self.encoder_resolution, 0.0,
                                         MAX_ENCODER_RESOLUTION, unit="rad")
         cutoff = None if self.velocity_filter_hz is None else validation.real(
@@ -173,11 +181,23 @@ class Scenario:
             unit="Hz", reason="up to the Nyquist frequency 1 / (2 dt)")
         delay = validation.integer("measurement_delay_steps", self.measurement_delay_steps, 0,
                                    MAX_DELAY_STEPS)
+        if delay > round(steps):
+            raise validation.FieldError(
+                "measurement_delay_steps", f"must not exceed the episode's {round(steps)} "
+                                           f"control steps (every reading would be older than "
+                                           f"the episode), got {delay}")
         for part, cls in (("payload", PayloadSchedule), ("disturbance", Disturbance),
                           ("sensor_noise", SensorNoise), ("actuator", ActuatorDynamics)):
             if not isinstance(getattr(self, part), cls):
                 raise validation.FieldError(part, f"must be a {cls.__name__}, got "
                                                   f"{validation.show(getattr(self, part))}")
+        for k, component in enumerate(self.disturbance.components):
+            if abs(component.angular_frequency) > math.pi / dt:
+                raise validation.FieldError(
+                    f"disturbance[{k}].angular_frequency",
+                    f"must lie within the Nyquist frequency of dt, pi / dt = "
+                    f"{math.pi / dt:g} rad/s, got {component.angular_frequency!r} (a faster "
+                    "sinusoid is sampled as a slower one)")
         validation.assign(self, name=name, q0=q0, q_final=q_final, t_final=t_final,
                           duration=duration, dt=dt, torque_limit=torque_limit, faults=faults,
                           sensor_faults=sensor_faults, encoder_resolution=resolution,
@@ -221,9 +241,11 @@ class Scenario:
         >>> short.duration, [f.joint for f in short.faults]
         (2.5, [1, 2])
         """
+        last_step = (round(float(duration) / self.dt) - 1) * self.dt + TIME_TOLERANCE
         return self.replace(
-            duration=float(duration), faults=tuple(f for f in self.faults if f.onset < duration),
-            sensor_faults=tuple(f for f in self.sensor_faults if f.onset < duration))
+            duration=float(duration),
+            faults=tuple(f for f in self.faults if f.onset <= last_step),
+            sensor_faults=tuple(f for f in self.sensor_faults if f.onset <= last_step))
 
     # --- serialisation ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -289,9 +311,11 @@ class Scenario:
             return cls.from_dict(json.load(fh))
 
 
-def _events(path: str, value: Any, base: type, kinds: Mapping[str, type],
-            duration: float) -> tuple[Any, ...]:
-    """Faults of one of ``kinds`` (subclasses of ``base``), each with its onset in the episode.
+def _events(path: str, value: Any, base: type, kinds: Mapping[str, type], dt: float,
+            last_step: float) -> tuple[Any, ...]:
+    """Faults of one of ``kinds`` (subclasses of ``base``), each acting on at least one control
+    step: its onset at or before the episode's last step (at ``last_step`` s), and a step
+    (a multiple of ``dt``) inside its window when it ends.
 
     A new kind is a code in its module's law (docs/faults.md), not a subclass: the step runs
     faults from their table rows in every backend.
@@ -303,8 +327,14 @@ def _events(path: str, value: Any, base: type, kinds: Mapping[str, type],
                 f"{path}[{k}]", f"must be one of the {base.__name__} kinds {sorted(kinds)}, got "
                                 f"{validation.show(event)}; a new kind is a code in the law of "
                                 "its module (docs/faults.md)")
-        if event.onset >= duration:
+        if event.onset > last_step + TIME_TOLERANCE:
             raise validation.FieldError(
-                f"{path}[{k}].onset", f"must lie inside the episode (before its duration, "
-                                      f"{duration:g} s), got {event.onset!r}")
+                f"{path}[{k}].onset", f"must lie inside the episode (at or before its last "
+                                      f"control step, at {last_step:g} s), got {event.onset!r}")
+        first = math.ceil((event.onset - TIME_TOLERANCE) / dt) * dt
+        if event.end is not None and first >= event.end - TIME_TOLERANCE:
+            raise validation.FieldError(
+                f"{path}[{k}].end", f"must leave a control step in the fault's window (the "
+                                    f"first step from the onset is at {first:g} s), got "
+                                    f"{event.end!r} after the onset {event.onset!r}")
     return events

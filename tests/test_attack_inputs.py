@@ -5,11 +5,17 @@ scenarios that make no sense (issue 22, "Suite tampering", "Plugins" for the com
 from __future__ import annotations
 
 import json
+import re
 
+import numpy as np
 import pytest
 
 from evaluate.cli import puma_eval
-from puma_env import suites
+from evaluate.studies.tuning.objective import REAL_JOINTS
+from puma_env import scenarios, suites
+from puma_env.disturbances import Disturbance, SinusoidalTorque
+from puma_env.faults import BiasFault
+from puma_env.sensors import SensorBias
 
 
 @pytest.fixture
@@ -51,3 +57,38 @@ def test_a_garbled_or_edited_suite_file_is_one_line_naming_it(suite_copy, capsys
     suite_copy.write_text(garble(suite_copy.read_text()))
     line = _usage_error(capsys, "--suite", "ftc-v1", "--controllers", "pid")
     assert "suite 'ftc-v1'" in line and str(suite_copy) in line
+
+
+PAPER = scenarios.paper()  # 10 s at dt = 1 ms
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"faults": (BiasFault(joint=1, onset=9.9995, magnitude=50.0),)}, "faults[0].onset"),
+    ({"faults": (BiasFault(joint=1, onset=2.0001, end=2.0005, magnitude=50.0),)},
+     "faults[0].end"),
+    ({"sensor_faults": (SensorBias(joint=2, signal="q", onset=9.9999, offset=0.1),)},
+     "sensor_faults[0].onset"),
+    ({"duration": 0.05, "faults": (), "measurement_delay_steps": 51},
+     "measurement_delay_steps"),
+    ({"duration": 0.0015}, "duration"),
+    ({"duration": 0.0025}, "duration"),
+    ({"disturbance": Disturbance((SinusoidalTorque(1, 1.0, 4000.0),))},
+     "disturbance[0].angular_frequency"),
+], ids=["onset-after-last-step", "window-without-a-step", "sensor-onset-after-last-step",
+        "delay-longer-than-episode", "duration-1.5-steps", "duration-2.5-steps",
+        "disturbance-above-nyquist"])
+def test_a_scenario_that_makes_no_sense_is_refused_naming_its_field(changes, field):
+    with pytest.raises(ValueError, match=rf"^{re.escape(field)} "):
+        PAPER.replace(**changes)
+
+
+def test_the_shipped_scenarios_pass_every_check():
+    """ftc-v1, and the sampler with and without the options of real joints, all valid (the
+    checks above were narrowed to what no shipped episode does)."""
+    assert len(suites.load("ftc-v1")) == 234
+    for seed in range(0, 2001, 50):
+        scenarios.randomized(np.random.default_rng(seed))
+        scenarios.randomized(np.random.default_rng(seed), **REAL_JOINTS)
+    # a cut keeps the faults whose onset is a step of the cut episode, no others
+    assert [f.onset for f in PAPER.truncated(2.001).faults] == [2.0, 2.0]
+    assert PAPER.truncated(2.0).faults == ()

@@ -187,7 +187,8 @@ def _compile_kernels(study: Sequence[tuple[Scenario, int]], controllers: Sequenc
     study does not wait on the compiler.
     """
     scenario, seed = study[0]
-    probe = [(scenario.truncated(2.0 * scenario.dt), seed)]
+    steps = max(2, scenario.measurement_delay_steps)  # a scenario's delay fits in its length
+    probe = [(scenario.truncated(steps * scenario.dt), seed)]
     with _compile_notice(say):
         run_tasks(montecarlo.tasks(controllers, probe, policy_kwargs=policy_kwargs,
                                    keep_trajectories=True))
