@@ -26,7 +26,8 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from puma_env.observation import OBS_SIZE
+from puma_env.observation import OBS_BOUND, OBS_SIZE
+from puma_env.scenario import PlantLimits
 from puma_env.typing import BoolArray, FloatArray
 
 __all__ = ["GROUPS", "BatchPolicy", "BatchedPolicy", "Policy", "is_batched"]
@@ -89,6 +90,8 @@ class BatchedPolicy(abc.ABC):
     #: overrides ``act`` itself for one env).
     batched: ClassVar[bool] = True
     num_arms: int = 1
+    #: The plant's period and torque limit; :meth:`act` never commands more than the limit.
+    limits: PlantLimits = PlantLimits()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -119,6 +122,28 @@ class BatchedPolicy(abc.ABC):
         """Torque commands (N m): shape (3,) for one observation of shape (15,) when serving
         one arm, shape (N, 3) for observations of shape (N, 15).
 
+        The torques of :meth:`command`, clipped to :attr:`limits`' torque limit, where the
+        plant saturates them anyway: any finite observation gives finite torques within the
+        limit, and the same run on the env as without the clip.
+
+        Raises
+        ------
+        ValueError
+            On a wrong shape or a non-finite observation (the states are left unchanged).
+        """
+        limit = np.asarray(self.limits.torque_limit)
+        return np.clip(self.command(obs), -limit, limit)
+
+    def command(self, obs: ArrayLike) -> FloatArray:
+        """The law's torques before the limit, for the same observations as :meth:`act`:
+        what a policy that adds a correction to this one's torques
+        (:class:`agents.learned.chain.AgentChain`) adds it to.
+
+        Every observation is first clipped to the observation space ([-OBS_BOUND, OBS_BOUND],
+        :data:`puma_env.observation.OBS_BOUND`), where the env's observations always lie
+        already: a reading beyond it (1e10 from code calling ``act`` directly) moves the law's
+        states no further than the largest reading the env can give.
+
         Raises
         ------
         ValueError
@@ -139,7 +164,7 @@ class BatchedPolicy(abc.ABC):
             bad = np.flatnonzero(~np.isfinite(batch).all(axis=1)).tolist()
             raise ValueError(f"{self.name}: the observation of arm(s) {bad} is not finite "
                              "(NaN or inf)")
-        torque = self._act(batch)
+        torque = self._act(np.clip(batch, -OBS_BOUND, OBS_BOUND))
         return torque[0] if single else torque
 
     def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,

@@ -15,8 +15,7 @@ from numpy.typing import NDArray
 from puma_env import batch, jit, layout, scenarios, validation
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
 from puma_env.integrators import INTEGRATORS
-from puma_env.observation import (MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION,
-                                  OBS_SIZE)
+from puma_env.observation import OBS_BOUND, OBS_SIZE
 from puma_env.plant import arm_derivative
 from puma_env.scenario import PlantLimits, Scenario
 from puma_env.scenarios import ScenarioSpec
@@ -55,10 +54,7 @@ class RewardWeights:
 
 def observation_space() -> spaces.Box:
     """The observation space of one arm (table in :class:`PumaFaultyEnv`)."""
-    high = np.concatenate([np.full(3, MAX_JOINT_ANGLE), np.full(3, MAX_JOINT_RATE),
-                           np.full(3, MAX_JOINT_ANGLE), np.full(3, MAX_JOINT_RATE),
-                           np.full(3, MAX_REFERENCE_ACCELERATION)])
-    return spaces.Box(-high, high, shape=(OBS_SIZE,), dtype=np.float64)
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_SIZE,), dtype=np.float64)
 
 
 def apply_overrides(scenario: Scenario, dt: float | None,

@@ -20,8 +20,8 @@ from numpy.typing import ArrayLike
 
 from puma_env.typing import FloatArray
 
-__all__ = ["MAX_JOINT_ANGLE", "MAX_JOINT_RATE", "MAX_REFERENCE_ACCELERATION", "OBS_LAYOUT",
-           "OBS_SIZE", "ObservationParts", "build_observation", "split_observation"]
+__all__ = ["MAX_JOINT_ANGLE", "MAX_JOINT_RATE", "MAX_REFERENCE_ACCELERATION", "OBS_BOUND",
+           "OBS_LAYOUT", "OBS_SIZE", "ObservationParts", "build_observation", "split_observation"]
 
 OBS_SIZE = 15
 # Bounds of the observation (its entries are clipped to them); the first two are also the
@@ -29,6 +29,11 @@ OBS_SIZE = 15
 MAX_JOINT_ANGLE = 4.0 * np.pi  # rad; beyond this the run counts as diverged
 MAX_JOINT_RATE = 50.0  # rad/s; about 15 times the PUMA560's top joint speeds
 MAX_REFERENCE_ACCELERATION = 1e3  # rad/s^2, observation bound
+#: The bound of every entry of the observation, in its layout: the observation space is
+#: [-OBS_BOUND, OBS_BOUND].
+OBS_BOUND: FloatArray = np.repeat([MAX_JOINT_ANGLE, MAX_JOINT_RATE, MAX_JOINT_ANGLE,
+                                   MAX_JOINT_RATE, MAX_REFERENCE_ACCELERATION], 3)
+OBS_BOUND.flags.writeable = False
 #: Name -> slice of the observation vector.
 OBS_LAYOUT: dict[str, slice] = {
     "q": slice(0, 3),

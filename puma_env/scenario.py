@@ -191,13 +191,6 @@ class Scenario:
             if not isinstance(getattr(self, part), cls):
                 raise validation.FieldError(part, f"must be a {cls.__name__}, got "
                                                   f"{validation.show(getattr(self, part))}")
-        for k, component in enumerate(self.disturbance.components):
-            if abs(component.angular_frequency) > math.pi / dt:
-                raise validation.FieldError(
-                    f"disturbance[{k}].angular_frequency",
-                    f"must lie within the Nyquist frequency of dt, pi / dt = "
-                    f"{math.pi / dt:g} rad/s, got {component.angular_frequency!r} (a faster "
-                    "sinusoid is sampled as a slower one)")
         validation.assign(self, name=name, q0=q0, q_final=q_final, t_final=t_final,
                           duration=duration, dt=dt, torque_limit=torque_limit, faults=faults,
                           sensor_faults=sensor_faults, encoder_resolution=resolution,
@@ -280,7 +273,8 @@ class Scenario:
         puma_env.validation.FieldError
             A ValueError naming the bad field by its path (``faults[2].joint``,
             ``payload.masses[1]``, ``disturbance[0].amplitude``, ``dt``); an unknown key at
-            any level is named with the valid fields.
+            any level is named with the valid fields; and a disturbance faster than the
+            Nyquist frequency of the scenario's step (:func:`_check_sampling`).
         """
         kwargs = validation.arguments(cls, data, "a scenario")
         for name, load in (("faults", fault_from_dict), ("sensor_faults", sensor_fault_from_dict)):
@@ -297,7 +291,9 @@ class Scenario:
             if name in kwargs:
                 with validation.within(name):
                     kwargs[name] = load(kwargs[name])
-        return cls(**kwargs)
+        scenario = cls(**kwargs)
+        _check_sampling(scenario)
+        return scenario
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
         """Write the scenario to a JSON file."""
@@ -338,3 +334,21 @@ def _events(path: str, value: Any, base: type, kinds: Mapping[str, type], dt: fl
                                     f"first step from the onset is at {first:g} s), got "
                                     f"{event.end!r} after the onset {event.onset!r}")
     return events
+
+
+def _check_sampling(scenario: Scenario) -> None:
+    """Refuse a disturbance above the Nyquist frequency of the scenario's step, pi / dt: the
+    steps would sample it as a slower sinusoid, another disturbance than the one written.
+
+    A check of scenarios read from a dict or a file (what a user writes), not of every
+    Scenario: the env's ``dt`` argument applied to a sampler's scenarios (the randomized
+    sampler's 100 Hz component at ``dt = 0.02`` s, ``tests/test_sb3.py``) is a use the
+    package supports.
+    """
+    for k, component in enumerate(scenario.disturbance.components):
+        if abs(component.angular_frequency) > math.pi / scenario.dt:
+            raise validation.FieldError(
+                f"disturbance[{k}].angular_frequency",
+                f"must lie within the Nyquist frequency of dt, pi / dt = "
+                f"{math.pi / scenario.dt:g} rad/s, got {component.angular_frequency!r} (a "
+                "faster sinusoid is sampled as a slower one)")

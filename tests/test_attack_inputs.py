@@ -10,11 +10,14 @@ import re
 import numpy as np
 import pytest
 
+import agents
 from evaluate.cli import puma_eval
 from evaluate.studies.tuning.objective import REAL_JOINTS
 from puma_env import scenarios, suites
 from puma_env.disturbances import Disturbance, SinusoidalTorque
+from puma_env.env import PumaFaultyEnv
 from puma_env.faults import BiasFault
+from puma_env.observation import OBS_BOUND
 from puma_env.sensors import SensorBias
 
 
@@ -72,14 +75,18 @@ PAPER = scenarios.paper()  # 10 s at dt = 1 ms
      "measurement_delay_steps"),
     ({"duration": 0.0015}, "duration"),
     ({"duration": 0.0025}, "duration"),
-    ({"disturbance": Disturbance((SinusoidalTorque(1, 1.0, 4000.0),))},
-     "disturbance[0].angular_frequency"),
 ], ids=["onset-after-last-step", "window-without-a-step", "sensor-onset-after-last-step",
-        "delay-longer-than-episode", "duration-1.5-steps", "duration-2.5-steps",
-        "disturbance-above-nyquist"])
+        "delay-longer-than-episode", "duration-1.5-steps", "duration-2.5-steps"])
 def test_a_scenario_that_makes_no_sense_is_refused_naming_its_field(changes, field):
     with pytest.raises(ValueError, match=rf"^{re.escape(field)} "):
         PAPER.replace(**changes)
+
+
+def test_a_scenario_file_with_a_disturbance_above_the_nyquist_frequency_is_refused():
+    fast = PAPER.replace(disturbance=Disturbance((SinusoidalTorque(1, 1.0, 4000.0),)))
+    with pytest.raises(ValueError, match=r"^disturbance\[0\]\.angular_frequency must lie "
+                                         "within the Nyquist frequency"):
+        type(PAPER).from_dict(fast.to_dict())
 
 
 def test_the_shipped_scenarios_pass_every_check():
@@ -92,3 +99,35 @@ def test_the_shipped_scenarios_pass_every_check():
     # a cut keeps the faults whose onset is a step of the cut episode, no others
     assert [f.onset for f in PAPER.truncated(2.001).faults] == [2.0, 2.0]
     assert PAPER.truncated(2.0).faults == ()
+
+
+CONTROLLERS = ["ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "aft1ftsmc", "sac"]
+
+
+@pytest.fixture(scope="module")
+def observation():
+    env = PumaFaultyEnv(scenario=PAPER)
+    obs, _ = env.reset(seed=0)
+    return obs
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_a_controller_gives_finite_torques_within_the_limit_for_any_finite_reading(
+        name, observation):
+    """1e300 or 1e10 in any entry of one reading, from code calling ``act`` directly: finite
+    torques within the limit, and the next normal readings no further from those of a
+    controller that never saw it than the largest reading the env can give moves them."""
+    policy, clean = agents.registry.make(name), agents.registry.make(name)
+    limit = np.asarray(policy.limits.torque_limit)
+    for entry in (0, 4, 7, 13):
+        for big in (1e300, -1e300, 1e10):
+            policy.reset()
+            clean.reset()
+            bad = observation.copy()
+            bad[entry] = big
+            bound = observation.copy()
+            bound[entry] = np.sign(big) * OBS_BOUND[entry]
+            for reading in (policy.act(bad), clean.act(bound)):
+                assert np.isfinite(reading).all() and (np.abs(reading) <= limit).all()
+            for _ in range(3):  # the state after the huge reading is that of the bound
+                np.testing.assert_array_equal(policy.act(observation), clean.act(observation))

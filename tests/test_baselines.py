@@ -273,7 +273,7 @@ def test_ctc_linearises_the_nominal_error_dynamics():
     model, ctc = make_model("akb1986"), CTC()
     kp, kd = np.asarray(ctc.gains.kp), np.asarray(ctc.gains.kd)
     for q, qd, q_ref, qd_ref, qdd_ref in _random_states():
-        u = ctc.act(_obs(q, qd, q_ref, qd_ref, qdd_ref))
+        u = ctc.command(_obs(q, qd, q_ref, qd_ref, qdd_ref))
         edd = qdd_ref - model.forward_dynamics(q, qd, u)
         np.testing.assert_allclose(edd + kd * (qd_ref - qd) + kp * (q_ref - q), 0.0, atol=1e-9)
 
@@ -288,7 +288,7 @@ def test_pid_smc_reaching_law_on_the_nominal_model():
         g = ctrl.gains
         e, ed = q_ref - q, qd_ref - qd
         s = ed + np.asarray(g.kp) * e + np.asarray(g.ki) * integral
-        u = ctrl.act(_obs(q, qd, q_ref, qd_ref, qdd_ref))
+        u = ctrl.command(_obs(q, qd, q_ref, qd_ref, qdd_ref))
         edd = qdd_ref - model.forward_dynamics(q, qd, u)
         s_dot = edd + np.asarray(g.kp) * ed + np.asarray(g.ki) * e
         expected = -np.asarray(g.k_lin) * s - np.asarray(g.k_sw) * np.tanh(s / np.asarray(g.phi))
@@ -310,7 +310,7 @@ def test_nftsmc_reaching_law_by_finite_differences():
 
     h = 1e-6
     for q, qd, q_ref, qd_ref, qdd_ref in _random_states():
-        u = ctrl.act(_obs(q, qd, q_ref, qd_ref, qdd_ref))
+        u = ctrl.command(_obs(q, qd, q_ref, qd_ref, qdd_ref))
         e, ed = q_ref - q, qd_ref - qd
         edd = qdd_ref - model.forward_dynamics(q, qd, u)
         s_plus = surface(e + ed * h + 0.5 * edd * h * h, ed + edd * h)

@@ -95,4 +95,4 @@ class AgentChain:
         observations (num_arms, 15); advances the base's states."""
         if self.base is None:
             return self._correction.astype(np.float64)
-        return self.base.act(obs) + self._correction
+        return self.base.command(obs) + self._correction
