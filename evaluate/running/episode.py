@@ -48,13 +48,44 @@ def _policy_identity(policy: Any, name: str | None) -> tuple[str, dict[str, Any]
     return str(label), dict(config)
 
 
+class _Rows:
+    """The samples of one series in an array that doubles when full (floats only, no Python
+    object per sample)."""
+
+    def __init__(self, width: int | None) -> None:
+        self._data = np.empty((64,) if width is None else (64, width))
+        self._count = 0
+
+    def append(self, value: Any) -> None:
+        if self._count == len(self._data):
+            grown = np.empty((2 * len(self._data), *self._data.shape[1:]))
+            grown[:self._count] = self._data
+            self._data = grown
+        self._data[self._count] = value
+        self._count += 1
+
+    def array(self) -> FloatArray:
+        return self._data[:self._count].copy()
+
+
 class TrajectoryRecorder:
     """Collects one episode's samples from the observations and ``info`` dicts of an env
-    (single or, for one arm, vector) and assembles the :class:`Trajectory`."""
+    (single or, for one arm, vector) and assembles the :class:`Trajectory`.
 
-    def __init__(self) -> None:
-        self._states: dict[str, list[Any]] = {k: [] for k in STATE_SERIES}
-        self._steps: dict[str, list[Any]] = {k: [] for k in STEP_SERIES}
+    Parameters
+    ----------
+    every : int
+        Record every ``every``-th step (and the last one): 1 records them all; the batched
+        judge records a long episode at :func:`evaluate.running.trajectory.record_every`'s
+        rate, so its record stays within :data:`evaluate.running.trajectory.MAX_SAMPLES`.
+    """
+
+    def __init__(self, every: int = 1) -> None:
+        self.every = every
+        self._states = {k: _Rows(None if k in SCALAR_SERIES else 3) for k in STATE_SERIES}
+        self._steps = {k: _Rows(None if k in SCALAR_SERIES else 3) for k in STEP_SERIES}
+        self._count = 0
+        self._pending: tuple[Any, float, dict[str, Any]] | None = None
 
     def state(self, obs: Any, info: dict[str, Any]) -> None:
         """A sample: the observation and the ``info`` of the same time."""
@@ -69,7 +100,17 @@ class TrajectoryRecorder:
         self._states["qdd_ref"].append(parts.qdd_ref)
 
     def step(self, obs: Any, reward: float, info: dict[str, Any]) -> None:
-        """An accepted step: its torques and reward, then the sample at its end."""
+        """An accepted step: its torques and reward, then the sample at its end (kept until
+        the next step when it is not one to record, in case it is the last)."""
+        self._count += 1
+        if self._count % self.every:
+            self._pending = (np.array(obs), reward, {k: np.array(info[k]) for k in (
+                "time", *_INFO_STATE, *_INFO_STEP)})
+            return
+        self._pending = None
+        self._record(obs, reward, info)
+
+    def _record(self, obs: Any, reward: float, info: dict[str, Any]) -> None:
         self.state(obs, info)
         for key in _INFO_STEP:
             self._steps[key].append(info[key])
@@ -77,13 +118,12 @@ class TrajectoryRecorder:
 
     def trajectory(self, **metadata: Any) -> Trajectory:
         """The record so far, with the :class:`Trajectory` metadata fields given."""
-        def stack(values: list[Any], per_joint: bool) -> FloatArray:
-            shape = (0, 3) if per_joint else (0,)
-            return np.array(values, dtype=np.float64) if values else np.zeros(shape)
-
+        if self._pending is not None:
+            self._record(*self._pending)
+            self._pending = None
         series = {**self._states, **self._steps}
-        return Trajectory(**{k: stack(v, k not in SCALAR_SERIES) for k, v in series.items()},
-                          **metadata)
+        return Trajectory(**{k: rows.array() for k, rows in series.items()},
+                          record_every=self.every, **metadata)
 
 
 def run_episode(env: Any, policy: Any, seed: int | None = None, *,

@@ -32,6 +32,7 @@ import agents
 from agents.policies import is_batched
 from evaluate.running.episode import (EpisodeResult, EpisodeTask, TrajectoryRecorder,
                                       _policy_identity)
+from evaluate.running.trajectory import record_every
 from evaluate.scoring.online import RunningMetrics
 from puma_env.env import check_action
 from puma_env.typing import BoolArray, FloatArray, IntArray
@@ -193,8 +194,8 @@ def run_batch(tasks: Sequence[EpisodeTask], *,
     metrics = RunningMetrics([t.scenario.fault_onsets for t in tasks],
                              [t.scenario.dt for t in tasks])
     metrics.start(info["tracking_error"])
-    recorders = {i: TrajectoryRecorder() for i, t in enumerate(tasks)
-                 if t.keep_trajectory and running[i]}
+    recorders = {i: TrajectoryRecorder(record_every(t.scenario.num_steps))
+                 for i, t in enumerate(tasks) if t.keep_trajectory and running[i]}
     for i, recorder in recorders.items():
         recorder.state(obs[i], arm_info(info, i))
 

@@ -34,7 +34,8 @@ import numpy as np
 
 from puma_env.typing import FloatArray
 
-__all__ = ["SCALAR_SERIES", "STATE_SERIES", "STEP_SERIES", "Trajectory"]
+__all__ = ["MAX_SAMPLES", "SCALAR_SERIES", "STATE_SERIES", "STEP_SERIES", "Trajectory",
+           "record_every"]
 
 #: State arrays (``T + 1`` rows): field name -> unit. Per-joint ones have 3 columns.
 STATE_SERIES: dict[str, str] = {
@@ -61,6 +62,16 @@ STEP_SERIES: dict[str, str] = {
 }
 #: The series with one value per sample (the others have one per joint).
 SCALAR_SERIES = ("time", "payload_mass", "reward")
+#: Most recorded steps of a trajectory the batched judge keeps: a longer episode is recorded
+#: every k-th step, so a record's memory does not grow with the episode's length (about
+#: 450 bytes a sample, 45 MB at most).
+MAX_SAMPLES = 100_000
+
+
+def record_every(num_steps: int) -> int:
+    """Steps per recorded step for an episode of ``num_steps`` steps: the smallest k that
+    keeps the record within :data:`MAX_SAMPLES` steps (1 up to it)."""
+    return max(1, -(-num_steps // MAX_SAMPLES))
 #: Series added after files were first written, and what they were then: the drives' torque
 #: is the applied one on the ideal drives that were all there was.
 _ADDED_LATER = {"torque_actuator": "torque_applied"}
@@ -121,6 +132,11 @@ class Trajectory:
         End time of the step that diverged (s).
     error : str or None
         ``"ExceptionType: message"`` if the policy or the env raised during the episode.
+    record_every : int
+        Steps of the episode per recorded step: 1 (every step) unless the episode is longer
+        than :data:`MAX_SAMPLES` steps and the batched judge recorded it, then every k-th
+        step (:func:`record_every`) and the last one; each recorded step holds the torques
+        and reward of that step and the state at its end.
     """
 
     time: FloatArray
@@ -148,6 +164,7 @@ class Trajectory:
     diverged: bool = False
     divergence_time: float | None = None
     error: str | None = None
+    record_every: int = 1
 
     @property
     def num_steps(self) -> int:
