@@ -27,12 +27,12 @@ def _peak_of_recording(duration: float) -> tuple[float, trajectory.Trajectory]:
 
 
 def test_a_long_episode_is_recorded_within_a_bounded_memory(monkeypatch):
-    """8 000 steps with the record capped at 400 samples: every 20th step and the last, in
-    well under 2 MB, where every step held in Python lists took about 3.3 kB (26 MB), and
-    every step in arrays about 450 bytes (3.6 MB)."""
-    monkeypatch.setattr(trajectory, "MAX_SAMPLES", 400)
-    peak, record = _peak_of_recording(8.0)
-    assert record.record_every == 20 and record.num_steps == 400
-    np.testing.assert_allclose(record.time[-1], 8.0)
+    """4 000 steps with the record capped at 200 samples: every 20th step and the last, in
+    under 1 MB, where every step held in Python lists took about 3.3 kB (13 MB), and every
+    step in arrays about 450 bytes (1.8 MB)."""
+    monkeypatch.setattr(trajectory, "MAX_SAMPLES", 200)
+    peak, record = _peak_of_recording(4.0)
+    assert record.record_every == 20 and record.num_steps == 200
+    np.testing.assert_allclose(record.time[-1], 4.0)
     np.testing.assert_allclose(np.diff(record.time), 0.02)
-    assert peak < 2e6, peak  # bytes: the record, the env and the metrics, not 8 000 samples
+    assert peak < 1e6, peak  # bytes: the record, the env and the metrics, not 4 000 samples

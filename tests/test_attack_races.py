@@ -36,16 +36,17 @@ def test_a_directory_in_use_is_refused_with_the_pid_of_its_run(capsys, tmp_path,
 
 def test_overwrite_removes_only_what_the_tool_wrote(capsys, tmp_path):
     out = tmp_path / "mine"
-    (out / "figures").mkdir(parents=True)
-    (out / "figures" / "fig1_mine.png").write_bytes(b"a user's figure")
+    (out / "trajectories").mkdir(parents=True)
+    (out / "trajectories" / "mine.npz").write_bytes(b"a user's record")
     (out / "notes.txt").write_text("a user's notes")
     assert "holds no puma-eval run" in _refusal(capsys, *QUICK, "--out", str(out))
     assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite"]) == 0
-    assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite", "--figures"]) == 0
-    assert (out / "figures" / "fig3_payload.png").is_file()
-    assert puma_eval.main([*QUICK, "--out", str(out), "--overwrite"]) == 0
-    assert not (out / "figures" / "fig3_payload.png").exists()  # ours: removed
-    assert (out / "figures" / "fig1_mine.png").read_bytes() == b"a user's figure"
+    assert (out / "trajectories" / "pid.npz").is_file()
+    other = ["--controllers", "ctc", *QUICK[2:]]
+    assert puma_eval.main([*other, "--out", str(out), "--overwrite"]) == 0
+    assert not (out / "trajectories" / "pid.npz").exists()  # ours: removed
+    assert (out / "trajectories" / "ctc.npz").is_file()
+    assert (out / "trajectories" / "mine.npz").read_bytes() == b"a user's record"
     assert (out / "notes.txt").read_text() == "a user's notes"
 
 
