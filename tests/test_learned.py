@@ -323,7 +323,7 @@ def test_the_agent_env_refuses_other_autoreset_modes_and_a_step_before_reset():
     with pytest.raises(gym.error.ResetNeeded):
         envs.step(np.zeros((1, 3), np.float32))
     with pytest.raises(ValueError, match="one dt and torque limit"):
-        agent_env(RESIDUAL, [SCENARIOS[0], SCENARIOS[1].replace(dt=2e-3)]).reset()
+        agent_env(RESIDUAL, [SCENARIOS[0], SCENARIOS[1].replace(dt=5e-3)]).reset()
 
 
 @pytest.mark.parametrize("algo", ALGORITHMS)

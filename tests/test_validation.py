@@ -435,15 +435,21 @@ def reals(low, high, **kwargs):
 def valid_scenarios(draw):
     """Scenario dicts with every value drawn inside its documented bounds."""
     dt = draw(reals(*DT_RANGE))
-    duration = draw(reals(dt, min(MAX_STEPS * dt, 1e6)))
+    steps = draw(st.integers(1, min(MAX_STEPS, int(1e6 / dt))))  # a whole number of steps
+    duration = steps * dt
+    last_step = (steps - 1) * dt
+
+    def window_end(onset: float):  # none, or an end that leaves a step in the window
+        first = math.ceil((onset - 1e-9) / dt) * dt
+        return draw(st.none() | reals(first + dt / 2, max(first + dt / 2, 1e6)))
+
     angles = [[draw(reals(math.radians(low), math.radians(high)))
                for low, high in JOINT_RANGES_DEG] for _ in range(2)]
     joints, times = st.integers(1, 3), reals(0.0, 1e6)
     faults = []
     for kind in draw(st.lists(st.sampled_from(sorted(FAULT_KINDS)), max_size=3)):
-        onset = draw(reals(0.0, duration, exclude_max=True))
-        fault = {"kind": kind, "joint": draw(joints), "onset": onset,
-                 "end": draw(st.none() | reals(onset, 1e6, exclude_min=True))}
+        onset = draw(reals(0.0, last_step))
+        fault = {"kind": kind, "joint": draw(joints), "onset": onset, "end": window_end(onset)}
         if kind in ("bias", "incipient"):
             fault["magnitude"] = draw(reals(-1e5, 1e5))
         if kind == "incipient":
@@ -453,10 +459,10 @@ def valid_scenarios(draw):
         faults.append(fault)
     sensor_faults = []
     for kind in draw(st.lists(st.sampled_from(sorted(SENSOR_FAULT_KINDS)), max_size=3)):
-        onset = draw(reals(0.0, duration, exclude_max=True))
+        onset = draw(reals(0.0, last_step))
         signal = draw(st.sampled_from(["q", "qd"]))
-        fault = {"kind": kind, "joint": draw(joints), "onset": onset,
-                 "end": draw(st.none() | reals(onset, 1e6, exclude_min=True)), "signal": signal}
+        fault = {"kind": kind, "joint": draw(joints), "onset": onset, "end": window_end(onset),
+                 "signal": signal}
         bound = 4 * math.pi if signal == "q" else 50.0
         if kind == "bias":
             fault["offset"] = draw(reals(-bound, bound))
@@ -478,13 +484,14 @@ def valid_scenarios(draw):
                                                             max_size=len(knots)))},
         "disturbance": draw(st.lists(st.fixed_dictionaries({
             "joint": joints, "amplitude": reals(-1e5, 1e5),
-            "angular_frequency": reals(-1e6, 1e6), "phase": reals(-1e3, 1e3)}), max_size=3)),
+            "angular_frequency": reals(-min(1e6, math.pi / dt), min(1e6, math.pi / dt)),
+            "phase": reals(-1e3, 1e3)}), max_size=3)),
         "sensor_noise": {"q_std": draw(reals(0.0, 4 * math.pi)),
                          "qd_std": draw(reals(0.0, 50.0))},
         "sensor_faults": sensor_faults,
         "encoder_resolution": [draw(reals(0.0, 0.1)) for _ in range(3)],
         "velocity_filter_hz": draw(st.none() | reals(0.0, 0.5 / dt, exclude_min=True)),
-        "measurement_delay_steps": draw(st.integers(0, 1000)),
+        "measurement_delay_steps": draw(st.integers(0, min(1000, steps))),
         "actuator": {"time_constant": [draw(reals(0.0, 1.0)) for _ in range(3)],
                      "rate_limit": draw(st.none() | st.lists(reals(0.0, 1e9, exclude_min=True),
                                                              min_size=3, max_size=3))},

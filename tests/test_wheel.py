@@ -53,9 +53,9 @@ def test_the_wheel_holds_every_module_the_shipped_model_and_the_commands(wheel):
     assert set(SHIPPED_DATA) <= names
     assert not [n for n in names if n.split("/")[0] in ("tests", "benchmarks", "docs", "tools")]
     assert "puma-eval = evaluate.cli.launch:puma_eval" in entry_points
-    assert "puma-train = evaluate.cli.puma_train:main" in entry_points
-    assert "puma-train-sac = evaluate.cli.puma_train:main" in entry_points
-    assert "puma-tune = evaluate.cli.puma_tune:main" in entry_points
+    assert "puma-train = evaluate.cli.launch:puma_train" in entry_points
+    assert "puma-train-sac = evaluate.cli.launch:puma_train" in entry_points
+    assert "puma-tune = evaluate.cli.launch:puma_tune" in entry_points
     for requirement in ("numpy", "scipy", "gymnasium", "matplotlib", "tqdm", "numba"):
         assert f"Requires-Dist: {requirement}>=" in metadata, requirement
     assert "Provides-Extra: rl" in metadata

@@ -92,7 +92,13 @@ class AgentChain:
 
     def torque(self, obs: ArrayLike) -> FloatArray:
         """Command of one simulation step (N m), shape (num_arms, 3), from that step's
-        observations (num_arms, 15); advances the base's states."""
+        observations (num_arms, 15); advances the base's states.
+
+        The base's torques before its limit (:meth:`agents.policies.BatchedPolicy.command`)
+        plus the correction, clipped to the torque limit, where the plant saturates them
+        anyway: the training env and the judge command the same torques, within the limit.
+        """
+        limit = np.asarray(self.limits.torque_limit)
         if self.base is None:
-            return self._correction.astype(np.float64)
-        return self.base.command(obs) + self._correction
+            return np.clip(self._correction.astype(np.float64), -limit, limit)
+        return np.clip(self.base.command(obs) + self._correction, -limit, limit)
