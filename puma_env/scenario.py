@@ -35,11 +35,15 @@ DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
 DEFAULT_DT = 1e-3
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
+#: Finest encoder resolution but the ideal 0 (rad per count): 1e9 counts a radian, far beyond
+#: any encoder; at 5e-324 the quantization's q / resolution overflowed to inf.
+MIN_ENCODER_RESOLUTION = 1e-9
 #: How far (in steps) duration / dt may lie from a whole number: floating-point rounding only.
 STEP_TOLERANCE = 1e-6
 
 __all__ = ["DEFAULT_DT", "DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG",
-           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "STEP_TOLERANCE", "PlantLimits", "Scenario"]
+           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "MIN_ENCODER_RESOLUTION", "STEP_TOLERANCE",
+           "PlantLimits", "Scenario"]
 
 
 @dataclass(frozen=True)
@@ -176,6 +180,12 @@ class Scenario:
                                 SENSOR_FAULT_KINDS, dt, last_step)
         resolution = validation.vector3("encoder_resolution", self.encoder_resolution, 0.0,
                                         MAX_ENCODER_RESOLUTION, unit="rad")
+        for j, count in enumerate(resolution):
+            if 0.0 < count < MIN_ENCODER_RESOLUTION:
+                raise validation.FieldError(
+                    f"encoder_resolution[{j}]", f"must be 0 (an ideal encoder) or at least "
+                                                f"{MIN_ENCODER_RESOLUTION:g} rad, got {count!r} "
+                                                "(q / resolution overflows to inf)")
         cutoff = None if self.velocity_filter_hz is None else validation.real(
             "velocity_filter_hz", self.velocity_filter_hz, 0.0, 0.5 / dt, open_low=True,
             unit="Hz", reason="up to the Nyquist frequency 1 / (2 dt)")

@@ -75,8 +75,10 @@ PAPER = scenarios.paper()  # 10 s at dt = 1 ms
      "measurement_delay_steps"),
     ({"duration": 0.0015}, "duration"),
     ({"duration": 0.0025}, "duration"),
+    ({"encoder_resolution": (5e-324, 0.0, 0.0)}, "encoder_resolution[0]"),
 ], ids=["onset-after-last-step", "window-without-a-step", "sensor-onset-after-last-step",
-        "delay-longer-than-episode", "duration-1.5-steps", "duration-2.5-steps"])
+        "delay-longer-than-episode", "duration-1.5-steps", "duration-2.5-steps",
+        "denormal-encoder-resolution"])
 def test_a_scenario_that_makes_no_sense_is_refused_naming_its_field(changes, field):
     with pytest.raises(ValueError, match=rf"^{re.escape(field)} "):
         PAPER.replace(**changes)

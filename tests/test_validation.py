@@ -489,7 +489,7 @@ def valid_scenarios(draw):
         "sensor_noise": {"q_std": draw(reals(0.0, 4 * math.pi)),
                          "qd_std": draw(reals(0.0, 50.0))},
         "sensor_faults": sensor_faults,
-        "encoder_resolution": [draw(reals(0.0, 0.1)) for _ in range(3)],
+        "encoder_resolution": [draw(st.just(0.0) | reals(1e-9, 0.1)) for _ in range(3)],
         "velocity_filter_hz": draw(st.none() | reals(0.0, 0.5 / dt, exclude_min=True)),
         "measurement_delay_steps": draw(st.integers(0, min(1000, steps))),
         "actuator": {"time_constant": [draw(reals(0.0, 1.0)) for _ in range(3)],
