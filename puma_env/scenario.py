@@ -12,7 +12,7 @@ from typing import Any
 from puma_env import validation
 from puma_env.actuator import ActuatorDynamics
 from puma_env.disturbances import Disturbance
-from puma_env.faults import FAULT_KINDS, ActuatorFault, fault_from_dict
+from puma_env.faults import FAULT_KINDS, TIME_TOLERANCE, ActuatorFault, fault_from_dict
 from puma_env.payload import PayloadSchedule
 from puma_env.reference import CycloidalReference
 from puma_env.sensors import (MAX_DELAY_STEPS, SENSOR_FAULT_KINDS, SensorFault, SensorNoise,
@@ -35,13 +35,15 @@ DEFAULT_TORQUE_LIMIT = (400.0, 400.0, 400.0)
 DEFAULT_DT = 1e-3
 #: Coarsest encoder resolution (rad per count): about 6 deg.
 MAX_ENCODER_RESOLUTION = 0.1
-#: Finest non-zero encoder resolution (rad per count): below it the count q / r of an angle
-#: of up to 4 pi overflows (5e-324 rad gives inf and a NaN rate).
-MIN_ENCODER_RESOLUTION = 1e-300
+#: Finest encoder resolution but the ideal 0 (rad per count): 1e9 counts a radian, far beyond
+#: any encoder; at 5e-324 the quantization's q / resolution overflowed to inf.
+MIN_ENCODER_RESOLUTION = 1e-9
+#: How far (in steps) duration / dt may lie from a whole number: floating-point rounding only.
+STEP_TOLERANCE = 1e-6
 
 __all__ = ["DEFAULT_DT", "DEFAULT_TORQUE_LIMIT", "DT_RANGE", "JOINT_RANGES_DEG",
-           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "MIN_ENCODER_RESOLUTION", "PlantLimits",
-           "Scenario"]
+           "MAX_ENCODER_RESOLUTION", "MAX_STEPS", "MIN_ENCODER_RESOLUTION", "STEP_TOLERANCE",
+           "PlantLimits", "Scenario"]
 
 
 @dataclass(frozen=True)
@@ -167,22 +169,33 @@ class Scenario:
                                    reason=f"from one step to {MAX_STEPS:,} steps of dt")
         torque_limit = validation.vector3("torque_limit", self.torque_limit, 0.0, MAX_TORQUE,
                                           open_low=True, unit="N m")
-        faults = _events("faults", self.faults, ActuatorFault, FAULT_KINDS, duration)
+        steps = duration / dt
+        if abs(steps - round(steps)) > STEP_TOLERANCE:
+            raise validation.FieldError(
+                "duration", f"must be a whole number of control steps of dt = {dt:g} s, got "
+                            f"{duration!r} ({steps:.6g} steps)")
+        last_step = (round(steps) - 1) * dt
+        faults = _events("faults", self.faults, ActuatorFault, FAULT_KINDS, dt, last_step)
         sensor_faults = _events("sensor_faults", self.sensor_faults, SensorFault,
-                                SENSOR_FAULT_KINDS, duration)
+                                SENSOR_FAULT_KINDS, dt, last_step)
         resolution = validation.vector3("encoder_resolution", self.encoder_resolution, 0.0,
                                         MAX_ENCODER_RESOLUTION, unit="rad")
-        for j, r in enumerate(resolution):
-            if 0.0 < r < MIN_ENCODER_RESOLUTION:
+        for j, count in enumerate(resolution):
+            if 0.0 < count < MIN_ENCODER_RESOLUTION:
                 raise validation.FieldError(
-                    f"encoder_resolution[{j}]", f"must be 0 (ideal) or at least "
-                    f"{MIN_ENCODER_RESOLUTION:g} rad, so that q / resolution stays finite, "
-                    f"got {r!r}")
+                    f"encoder_resolution[{j}]", f"must be 0 (an ideal encoder) or at least "
+                                                f"{MIN_ENCODER_RESOLUTION:g} rad, got {count!r} "
+                                                "(q / resolution overflows to inf)")
         cutoff = None if self.velocity_filter_hz is None else validation.real(
             "velocity_filter_hz", self.velocity_filter_hz, 0.0, 0.5 / dt, open_low=True,
             unit="Hz", reason="up to the Nyquist frequency 1 / (2 dt)")
         delay = validation.integer("measurement_delay_steps", self.measurement_delay_steps, 0,
                                    MAX_DELAY_STEPS)
+        if delay > round(steps):
+            raise validation.FieldError(
+                "measurement_delay_steps", f"must not exceed the episode's {round(steps)} "
+                                           f"control steps (every reading would be older than "
+                                           f"the episode), got {delay}")
         for part, cls in (("payload", PayloadSchedule), ("disturbance", Disturbance),
                           ("sensor_noise", SensorNoise), ("actuator", ActuatorDynamics)):
             if not isinstance(getattr(self, part), cls):
@@ -231,9 +244,11 @@ class Scenario:
         >>> short.duration, [f.joint for f in short.faults]
         (2.5, [1, 2])
         """
+        last_step = (round(float(duration) / self.dt) - 1) * self.dt + TIME_TOLERANCE
         return self.replace(
-            duration=float(duration), faults=tuple(f for f in self.faults if f.onset < duration),
-            sensor_faults=tuple(f for f in self.sensor_faults if f.onset < duration))
+            duration=float(duration),
+            faults=tuple(f for f in self.faults if f.onset <= last_step),
+            sensor_faults=tuple(f for f in self.sensor_faults if f.onset <= last_step))
 
     # --- serialisation ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -268,7 +283,8 @@ class Scenario:
         puma_env.validation.FieldError
             A ValueError naming the bad field by its path (``faults[2].joint``,
             ``payload.masses[1]``, ``disturbance[0].amplitude``, ``dt``); an unknown key at
-            any level is named with the valid fields.
+            any level is named with the valid fields; and a disturbance faster than the
+            Nyquist frequency of the scenario's step (:func:`_check_sampling`).
         """
         kwargs = validation.arguments(cls, data, "a scenario")
         for name, load in (("faults", fault_from_dict), ("sensor_faults", sensor_fault_from_dict)):
@@ -285,7 +301,9 @@ class Scenario:
             if name in kwargs:
                 with validation.within(name):
                     kwargs[name] = load(kwargs[name])
-        return cls(**kwargs)
+        scenario = cls(**kwargs)
+        _check_sampling(scenario)
+        return scenario
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
         """Write the scenario to a JSON file."""
@@ -299,9 +317,11 @@ class Scenario:
             return cls.from_dict(json.load(fh))
 
 
-def _events(path: str, value: Any, base: type, kinds: Mapping[str, type],
-            duration: float) -> tuple[Any, ...]:
-    """Faults of one of ``kinds`` (subclasses of ``base``), each with its onset in the episode.
+def _events(path: str, value: Any, base: type, kinds: Mapping[str, type], dt: float,
+            last_step: float) -> tuple[Any, ...]:
+    """Faults of one of ``kinds`` (subclasses of ``base``), each acting on at least one control
+    step: its onset at or before the episode's last step (at ``last_step`` s), and a step
+    (a multiple of ``dt``) inside its window when it ends.
 
     A new kind is a code in its module's law (docs/faults.md), not a subclass: the step runs
     faults from their table rows in every backend.
@@ -313,8 +333,32 @@ def _events(path: str, value: Any, base: type, kinds: Mapping[str, type],
                 f"{path}[{k}]", f"must be one of the {base.__name__} kinds {sorted(kinds)}, got "
                                 f"{validation.show(event)}; a new kind is a code in the law of "
                                 "its module (docs/faults.md)")
-        if event.onset >= duration:
+        if event.onset > last_step + TIME_TOLERANCE:
             raise validation.FieldError(
-                f"{path}[{k}].onset", f"must lie inside the episode (before its duration, "
-                                      f"{duration:g} s), got {event.onset!r}")
+                f"{path}[{k}].onset", f"must lie inside the episode (at or before its last "
+                                      f"control step, at {last_step:g} s), got {event.onset!r}")
+        first = math.ceil((event.onset - TIME_TOLERANCE) / dt) * dt
+        if event.end is not None and first >= event.end - TIME_TOLERANCE:
+            raise validation.FieldError(
+                f"{path}[{k}].end", f"must leave a control step in the fault's window (the "
+                                    f"first step from the onset is at {first:g} s), got "
+                                    f"{event.end!r} after the onset {event.onset!r}")
     return events
+
+
+def _check_sampling(scenario: Scenario) -> None:
+    """Refuse a disturbance above the Nyquist frequency of the scenario's step, pi / dt: the
+    steps would sample it as a slower sinusoid, another disturbance than the one written.
+
+    A check of scenarios read from a dict or a file (what a user writes), not of every
+    Scenario: the env's ``dt`` argument applied to a sampler's scenarios (the randomized
+    sampler's 100 Hz component at ``dt = 0.02`` s, ``tests/test_sb3.py``) is a use the
+    package supports.
+    """
+    for k, component in enumerate(scenario.disturbance.components):
+        if abs(component.angular_frequency) > math.pi / scenario.dt:
+            raise validation.FieldError(
+                f"disturbance[{k}].angular_frequency",
+                f"must lie within the Nyquist frequency of dt, pi / dt = "
+                f"{math.pi / scenario.dt:g} rad/s, got {component.angular_frequency!r} (a "
+                "faster sinusoid is sampled as a slower one)")

@@ -23,7 +23,6 @@ import argparse
 import contextlib
 import json
 import shlex
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -35,12 +34,13 @@ import agents
 from agents.learned.policy import DEFAULT_MODEL_PATH
 from evaluate.cli import eval_options
 from evaluate.cli.eval_options import default_controllers
+from evaluate.cli.launch import guarded
 from evaluate.reporting import leaderboard_page, matlab, summary, tables
 from evaluate.running import journal
-from evaluate.running.dispatch import StudyInterrupted, run_tasks
 from evaluate.running.diagnosis import DIAGNOSIS_BATCH_SIZE
+from evaluate.running.dispatch import JournalError, StudyInterrupted, run_tasks
 from evaluate.running.episode import EpisodeResult
-from evaluate.running.executors import add_executor_options, open_executor
+from evaluate.running.executors import ExecutorError, add_executor_options, open_executor
 from evaluate.running.lockstep import DEFAULT_BATCH_SIZE
 from evaluate.scoring.metrics import METRICS
 from evaluate.studies import leaderboard, montecarlo
@@ -201,7 +201,8 @@ def _compile_kernels(study: Sequence[tuple[Scenario, int]], controllers: Sequenc
     study does not wait on the compiler.
     """
     scenario, seed = study[0]
-    probe = [(scenario.truncated(2.0 * scenario.dt), seed)]
+    steps = max(2, scenario.measurement_delay_steps)  # a scenario's delay fits in its length
+    probe = [(scenario.truncated(steps * scenario.dt), seed)]
     with _compile_notice(say):
         run_tasks(montecarlo.tasks(controllers, probe, policy_kwargs=policy_kwargs,
                                    keep_trajectories=not detectors, detectors=detectors))
@@ -228,8 +229,8 @@ def _record(argv: Sequence[str], args: argparse.Namespace, study: Sequence[tuple
     })
 
 
-def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse.Namespace,
-                   study: Sequence[tuple[Scenario, int]], results: Sequence[EpisodeResult],
+def _write_outputs(directory: journal.RunDirectory, figures: bool, argv: Sequence[str],
+                   args: argparse.Namespace, study: Sequence[tuple[Scenario, int]], results: Sequence[EpisodeResult],
                    summaries: Sequence[summary.ControllerSummary], metrics: Sequence[str],
                    context: dict[str, Any], wall_time: float, interrupted: str | None) -> None:
     """Write every file of ``--out DIR`` atomically, with a progress bar unless quiet."""
@@ -256,11 +257,7 @@ def _write_outputs(out: Path, figures: bool, argv: Sequence[str], args: argparse
     writers["record.json"] = text(json.dumps(
         _record(argv, args, study, results, summaries, wall_time, interrupted), indent=2,
         allow_nan=False) + "\n")
-    journal.write_files(out, writers, quiet=args.quiet)
-
-
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM outside the study's own handling (while writing the outputs, say)."""
+    directory.write_files(writers, quiet=args.quiet)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -268,27 +265,32 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Diverged and failed runs are reported in their rows; they do not change the status. An
     interrupted study writes what it has and returns 130 (SIGINT) or 143 (SIGTERM); an
-    interrupt at any other moment stops at once with the same codes and no traceback (every
-    file of ``--out`` is written under a temporary name first, so none is left torn).
+    interrupt at any other moment stops at once with the same codes and no traceback
+    (:func:`evaluate.cli.launch.guarded`; every file of ``--out`` is written under a
+    temporary name first, so none is left torn). An executor that cannot be opened is one
+    line and status 1.
     """
-    def terminate(signum: int, frame: Any) -> None:
-        raise _Terminated
-
-    previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        return _main(argv)
-    except KeyboardInterrupt as exc:
-        print("puma-eval: interrupted", file=sys.stderr)
-        return 143 if isinstance(exc, _Terminated) else 130
+        return guarded("puma-eval", lambda: _main(argv))
+    except ExecutorError as exc:
+        print(f"puma-eval: error: {exc}", file=sys.stderr)
+        return 1
+    except (journal.OutputError, JournalError) as exc:  # a file of --out in the way, found
+        print(f"puma-eval: error: {exc}", file=sys.stderr)  # when writing it; a bad journal
+        return 2
     except StudyInterrupted as stop:  # while compiling, before the study and its --out began
         print("puma-eval: interrupted before the study started", file=sys.stderr)
         return 128 + stop.signal_number
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    """:func:`main` itself."""
+    """:func:`main` itself: the ``--out`` directory, if any, stays locked until it returns."""
+    with contextlib.ExitStack() as held:
+        return _evaluate(argv, held)
+
+
+def _evaluate(argv: Sequence[str] | None, held: contextlib.ExitStack) -> int:
+    """:func:`_main` with ``held``, which takes the claim on ``--out``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -300,9 +302,9 @@ def _main(argv: Sequence[str] | None) -> int:
         parser.error(f"--metrics {args.metrics!r}: choose from {list(METRICS)} or 'all'")
     eval_options.check_arguments(args, parser, say)
     if args.detectors is not None:
-        return _run_fdi(args, parser, argv, say)
+        return _run_fdi(args, parser, argv, say, held)
     if args.suite is not None:
-        return _run_suite(args, parser, argv, say)
+        return _run_suite(args, parser, argv, say, held)
     figures = args.out is not None if args.figures is None else args.figures
     if figures and args.out is None:
         parser.error("--figures needs --out DIR")
@@ -310,12 +312,15 @@ def _main(argv: Sequence[str] | None) -> int:
         if args.scenario is not None:
             parser.error("--episodes draws its scenarios from scenarios.randomized; "
                          "leave out --scenario")
-        study = montecarlo.sample_scenarios(args.seed, args.episodes, duration=args.duration)
+        with eval_options.usage_errors(parser, "--duration"):
+            study = montecarlo.sample_scenarios(args.seed, args.episodes,
+                                                duration=args.duration)
         scenario_label = "randomized"
     else:
         scenario = eval_options.load_scenario(args.scenario or "paper", parser)
         if args.duration is not None:
-            scenario = scenario.truncated(args.duration)
+            with eval_options.usage_errors(parser, "--duration"):
+                scenario = scenario.truncated(args.duration)
         study = [(scenario, args.seed)]
         scenario_label = scenario.name
     controllers, policy_kwargs = eval_options.controllers(args, parser, say)
@@ -327,7 +332,8 @@ def _main(argv: Sequence[str] | None) -> int:
     tasks = montecarlo.tasks(controllers, study, policy_kwargs=policy_kwargs,
                              keep_trajectories=args.out is not None and args.episodes is None,
                              imports=args.imports)
-    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    results, wall_time, interrupted, status, directory = _run_study(tasks, args, parser, argv,
+                                                                     held)
     if interrupted is not None:
         figures = False  # out fast: the tables and the record only; --resume draws them
         if not results:
@@ -346,8 +352,8 @@ def _main(argv: Sequence[str] | None) -> int:
             print("\n" + tables.rank_statement(summaries, PROPOSED, metrics), file=prose)
         if args.compare_paper:
             print("\n" + _compare_paper(summaries, metrics, study, args), end="", file=prose)
-    if args.out is not None:
-        _write_outputs(args.out, figures, argv, args, study, results, summaries, metrics,
+    if directory is not None:
+        _write_outputs(directory, figures, argv, args, study, results, summaries, metrics,
                        context, wall_time, interrupted)
     _say_done(say, args, f"{len(controllers)} controller(s) x {len(study)} episode(s)",
               wall_time)
@@ -355,17 +361,22 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.ArgumentParser,
-               argv: Sequence[str], batch_size: int = DEFAULT_BATCH_SIZE
-               ) -> tuple[list[EpisodeResult], float, str | None, int]:
-    """Claim ``--out DIR`` (its journal), run the tasks; returns the results (those finished,
-    if interrupted), the wall time, what was interrupted (or None) and the exit status."""
-    claimed = None
+               argv: Sequence[str], held: contextlib.ExitStack,
+               batch_size: int = DEFAULT_BATCH_SIZE
+               ) -> tuple[list[EpisodeResult], float, str | None, int,
+                          journal.RunDirectory | None]:
+    """Claim ``--out DIR`` (held by ``held``), run the tasks into its journal; returns the
+    results (those finished, if interrupted), the wall time, what was interrupted (or None),
+    the exit status and the claimed directory (None without ``--out``)."""
+    directory = None
     if args.out is not None:
         try:
-            claimed = journal.claim(args.out, tasks, shlex.join(["puma-eval", *argv]),
-                                    resume=args.resume, overwrite=args.overwrite)
+            directory = held.enter_context(journal.claim(
+                args.out, tasks, shlex.join(["puma-eval", *argv]), resume=args.resume,
+                overwrite=args.overwrite))
         except journal.OutputError as exc:
             parser.error(str(exc))
+    claimed = directory.journal if directory is not None else None
     start = time.perf_counter()
     try:
         with open_executor(args.executor, args.scheduler, args.workers,
@@ -377,8 +388,9 @@ def _run_study(tasks: Sequence[Any], args: argparse.Namespace, parser: argparse.
         print(f"puma-eval: {stop}" + ("; finish it with --resume" if args.out else ""),
               file=sys.stderr)
         return (results, time.perf_counter() - start,
-                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number)
-    return results, time.perf_counter() - start, None, 0
+                f"after {len(results)} of {len(tasks)} episodes", 128 + stop.signal_number,
+                directory)
+    return results, time.perf_counter() - start, None, 0, directory
 
 
 def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time: float) -> None:
@@ -388,22 +400,27 @@ def _say_done(say: TextIO | None, args: argparse.Namespace, what: str, wall_time
 
 
 def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
-               say: TextIO | None) -> int:
+               say: TextIO | None, held: contextlib.ExitStack) -> int:
     """``--suite NAME``: every episode of the suite for every row (controller x gain set),
     scored and printed as one leaderboard (:mod:`evaluate.studies.leaderboard`); ``--out DIR`` adds
     ``leaderboard.json``, ``leaderboard.md`` and the web page ``leaderboard.html``
     (:mod:`evaluate.reporting.leaderboard_page`). An interrupted run writes no leaderboard
     (every score needs every episode): ``--resume`` finishes it."""
-    suite = suites.load(args.suite)
+    try:
+        suite = suites.load(args.suite)
+    except ValueError as exc:
+        parser.error(str(exc))
     episodes = suite.episodes()
     if args.duration is not None:
-        episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
+        with eval_options.usage_errors(parser, "--duration"):
+            episodes = [(f, s.truncated(args.duration), seed) for f, s, seed in episodes]
     controllers, policy_kwargs = eval_options.controllers(args, parser, say)
     rows = eval_options.gain_rows(args, parser, controllers, policy_kwargs, say)
     _compile_kernels([(s, seed) for _, s, seed in episodes[:1]], controllers, policy_kwargs,
                      say)
     tasks = leaderboard.suite_tasks(episodes, rows, imports=args.imports)
-    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv)
+    results, wall_time, interrupted, status, directory = _run_study(tasks, args, parser, argv,
+                                                                     held)
     if interrupted is not None:
         return status
     versions = journal.versions()
@@ -418,8 +435,8 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
     text = leaderboard.markdown(board)
     as_json = json.dumps(board, indent=1, allow_nan=False) + "\n"
     print(text if args.format == "markdown" else as_json, end="")
-    if args.out is not None:
-        journal.write_files(args.out, {
+    if directory is not None:
+        directory.write_files({
             "leaderboard.json": lambda path: path.write_text(as_json, encoding="utf-8"),
             "leaderboard.md": lambda path: path.write_text(text, encoding="utf-8"),
             "leaderboard.html": lambda path: path.write_text(leaderboard_page.page(board),
@@ -431,7 +448,7 @@ def _run_suite(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: 
 
 
 def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Sequence[str],
-             say: TextIO | None) -> int:
+             say: TextIO | None, held: contextlib.ExitStack) -> int:
     """``--detectors LIST``: the detectors in the loop of one controller (the first of
     ``--controllers``, else :data:`DETECTOR_DRIVER`) on the scenario, the Monte Carlo
     scenarios or the suite; prints the FDI table (:mod:`evaluate.reporting.fdi`), and with
@@ -470,8 +487,8 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     _compile_kernels(study, [driver], gains, say, detectors=watching)
     tasks = montecarlo.tasks([driver], study, policy_kwargs=gains, imports=args.imports,
                              detectors=watching)
-    results, wall_time, interrupted, status = _run_study(tasks, args, parser, argv,
-                                                         batch_size=DIAGNOSIS_BATCH_SIZE)
+    results, wall_time, interrupted, status, directory = _run_study(
+        tasks, args, parser, argv, held, batch_size=DIAGNOSIS_BATCH_SIZE)
     if interrupted is not None:
         return status
     records = {n: [r.fdi[n] for r in results if r.fdi is not None] for n in names}
@@ -489,12 +506,12 @@ def _run_fdi(args: argparse.Namespace, parser: argparse.ArgumentParser, argv: Se
     text = fdi.fdi_markdown(document)
     as_json = json.dumps(document, indent=1, allow_nan=False) + "\n"
     print(as_json if args.format == "json" else text, end="")
-    if args.out is not None:
+    if directory is not None:
         writers: dict[str, Callable[[Path], None]] = {
             "fdi.md": lambda path: path.write_text(text, encoding="utf-8"),
             "fdi.json": lambda path: path.write_text(as_json, encoding="utf-8")}
         if args.figures is not False:
             writers[fdi.FDI_FIGURE] = partial(fdi.save_curve_figure, document)
-        journal.write_files(args.out, writers, quiet=args.quiet)
+        directory.write_files(writers, quiet=args.quiet)
     _say_done(say, args, f"{', '.join(names)} on {driver} x {len(study)} episode(s)", wall_time)
     return status

@@ -11,6 +11,7 @@ import argparse
 import importlib.metadata
 import json
 import shlex
+import signal
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -20,6 +21,8 @@ from typing import Any
 
 from agents.gain_sets import GainSet
 from agents.registry import available, import_plugins
+from evaluate.cli.launch import guarded
+from evaluate.running.dispatch import StudyInterrupted
 from evaluate.scoring.cost import LOST_ERROR, LOST_MARGIN
 from evaluate.studies.tuning.objective import (CONDITIONS, EFFORT_DESCRIPTION, ENCODER_NOISE,
                                                NOMINAL_BOUND, NOMINAL_SETTLE_TIME,
@@ -151,7 +154,24 @@ def _record(argv: Sequence[str], args: argparse.Namespace, study_name: str,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``puma-tune`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    """Run ``puma-tune`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    SIGINT or SIGTERM at any moment ends it with one line and status 130 or 143; the trials
+    then running are failed for a retry (:data:`evaluate.studies.tuning.study.RETRIED`), so
+    none is left RUNNING and the same command run again finishes the study with its budget
+    of complete trials.
+    """
+    try:
+        return guarded("puma-tune", lambda: _main(argv))
+    except StudyInterrupted as stop:
+        print(f"puma-tune: interrupted by {signal.Signals(stop.signal_number).name}; the "
+              "running trials were failed and are run again by the same command",
+              file=sys.stderr)
+        return 128 + stop.signal_number
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """:func:`main` itself."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -166,6 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("puma-tune needs Optuna: pip install -e \".[tune]\"")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if len(set(controllers)) != len(controllers):
+        parser.error(f"--controllers {args.controllers!r} names a controller more than once")
     for controller in controllers:
         if controller not in available():
             parser.error(f"unknown controller {controller!r}; registered: {available()}")
@@ -188,9 +210,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     total_start = time.perf_counter()
     sets, stages, logs = {}, {}, {}
     for seed in args.seeds:
-        sets[seed] = scenario_sets(seed, args.train_episodes, args.validation_episodes,
-                                   args.test_episodes, conditions=args.conditions,
-                                   duration=args.duration)
+        try:
+            sets[seed] = scenario_sets(seed, args.train_episodes, args.validation_episodes,
+                                       args.test_episodes, conditions=args.conditions,
+                                       duration=args.duration)
+        except ValueError as exc:  # a field of the episodes refused (--duration below dt)
+            parser.error(f"--duration: {exc}")
         try:
             stages[seed] = {c: open_study(c, storage, sets[seed], prefix=f"{prefix}-s{seed}",
                                           multi_objective=args.multi_objective,
