@@ -521,7 +521,7 @@ def test_vector_env_arguments_are_checked_naming_the_field(kwargs, field):
 
 def test_a_subnormal_encoder_resolution_is_refused():
     """5e-324 rad overflows the count q / r to inf (a NaN rate): refused, naming the entry."""
-    with pytest.raises(ValueError, match=r"encoder_resolution\[2\] must be 0 \(ideal\) or at "
-                                         r"least 1e-300 rad"):
+    with pytest.raises(ValueError, match=r"encoder_resolution\[2\] must be 0 \(an ideal "
+                                         r"encoder\) or at least 1e-09 rad"):
         scenarios.nominal().replace(encoder_resolution=(0.0, 0.0, 5e-324))
 
