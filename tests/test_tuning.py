@@ -7,6 +7,7 @@ minute; the shipped study itself is described in docs/tuning.md.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -395,3 +396,16 @@ def test_generated_counts_agree_with_their_nouns():
     table = ResultTable("Two rows", ("pid", "pid tuned"), np.array([[1.0, 2.0], [2.0, 1.0]]),
                         np.ones((2, 2), bool))
     assert "Friedman test across the 2 rows:" in table_markdown(table)
+
+
+def test_puma_tune_shows_its_progress_in_trials_with_the_budget_as_total(tmp_path, capsys):
+    from evaluate.cli import puma_tune
+
+    assert puma_tune.main(["--controllers", "pid", "--trials-per-dimension", "1", "--seeds", "0",
+                           "--train-episodes", "1", "--validation-episodes", "1",
+                           "--test-episodes", "2", "--duration", str(DURATION),
+                           "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    # PID's space has 3 dimensions: 3 trials planned (more if a range was widened)
+    assert "puma-tune seed 0: 100%" in err and "trial/s" in err
+    assert re.search(r"\| (\d+)/\1 \[", err), err

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from agents.gains import Tunable
 from agents.registry import gains_class_of
@@ -220,10 +221,21 @@ def optimize(stages: dict[str, Stage], sets: ScenarioSets, *, seed: int, storage
     """
     log = OptimizationLog()
     start = time.perf_counter()
-    while _round(stages, sets, log, seed=seed, storage=storage, batch_trials=batch_trials,
-                 worker=worker, multi_objective=multi_objective,
-                 trials_per_dimension=trials_per_dimension, say=say):
-        pass
+
+    def counts() -> tuple[int, int]:  # (trials complete, trials planned) of every stage
+        return (sum(len(completed(stage.study)) for stage in stages.values()),
+                sum(stage.trials for stage in stages.values()))
+
+    done, planned = counts()
+    # the bar counts complete trials (a resumed study starts at its count); its total grows
+    # when a stage is widened, and the ETA follows
+    with tqdm(total=planned, initial=done, unit="trial", desc=f"puma-tune seed {seed}",
+              file=say, disable=say is None, dynamic_ncols=True) as bar:
+        while _round(stages, sets, log, seed=seed, storage=storage, batch_trials=batch_trials,
+                     worker=worker, multi_objective=multi_objective,
+                     trials_per_dimension=trials_per_dimension, say=say):
+            done, bar.total = counts()
+            bar.update(done - bar.n)
     log.wall_time_s = time.perf_counter() - start
     return log
 
@@ -291,9 +303,9 @@ def _round(stages: dict[str, Stage], sets: ScenarioSets, log: OptimizationLog, *
     log.arm_steps += len(asked) * (sum(s.num_steps for s, _ in sets.train)
                                    + sets.nominal.num_steps)
     if say is not None:
-        print(f"puma-tune: round {log.rounds}: {len(asked)} trials "
-              f"({len(asked) * (len(sets.train) + 1)} episodes) in "
-              f"{time.perf_counter() - round_start:.1f} s", file=say, flush=True)
+        tqdm.write(f"puma-tune: round {log.rounds}: {len(asked)} trials "
+                   f"({len(asked) * (len(sets.train) + 1)} episodes) in "
+                   f"{time.perf_counter() - round_start:.1f} s", file=say)
     return True
 
 
@@ -312,9 +324,8 @@ def _widen_all(stages: dict[str, Stage], sets: ScenarioSets, log: OptimizationLo
              "space": {k: asdict(t) for k, t in stage.space.items()}})
         if say is not None:
             changed = [k for k in stage.space if stage.space[k] != stages[controller].space[k]]
-            print(f"puma-tune: {controller}: best trial near the edge of "
-                  f"{', '.join(changed)}; widened (stage {stage.widening})", file=say,
-                  flush=True)
+            tqdm.write(f"puma-tune: {controller}: best trial near the edge of "
+                       f"{', '.join(changed)}; widened (stage {stage.widening})", file=say)
     stages.update(grown)
     return bool(grown)
 
