@@ -13,8 +13,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from puma_env import batch, jit, layout, scenarios, validation
-from puma_env.fault_labels import LabelSchedule
 from puma_env.dynamics import AKB1986Model, ArmModel, make_model
+from puma_env.fault_labels import LabelSchedule
 from puma_env.integrators import INTEGRATORS
 from puma_env.observation import OBS_BOUND, OBS_SIZE
 from puma_env.plant import arm_derivative
@@ -23,8 +23,9 @@ from puma_env.scenarios import ScenarioSpec
 from puma_env.typing import FloatArray
 
 __all__ = ["BACKENDS", "MAX_REWARD_WEIGHT", "REGISTERED_EPISODE_STEPS", "PumaFaultyEnv",
-           "RewardWeights", "apply_overrides", "check_action", "observation_space", "require_torque_limit",
-           "resolve_backend", "reward_weights_from", "warn_registered_cut"]
+           "RewardWeights", "apply_overrides", "check_action", "observation_space",
+           "require_torque_limit", "resolve_backend", "reward_weights_from",
+           "warn_registered_cut"]
 
 BACKENDS = ("auto", "numba", "numpy")
 #: Largest reward weight: with the largest errors a run can have, the cost stays finite.

@@ -409,3 +409,26 @@ def test_puma_tune_shows_its_progress_in_trials_with_the_budget_as_total(tmp_pat
     # PID's space has 3 dimensions: 3 trials planned (more if a range was widened)
     assert "puma-tune seed 0: 100%" in err and "trial/s" in err
     assert re.search(r"\| (\d+)/\1 \[", err), err
+
+
+def test_a_verdict_is_stated_only_where_every_study_seed_shows_it():
+    from evaluate.studies.tuning.verdicts import TIE, pair_verdicts
+
+    rng = np.random.default_rng(4)
+    base = rng.lognormal(size=(40, 1))
+    # per seed 0, 1: "a" is half of "b" in every episode; "c" beats "b" in seed 0 only
+    columns = {"a": [0.5, 0.5], "b": [1.0, 1.0], "c": [0.5, 2.0]}
+    rows, costs = [], []
+    for c, scales in columns.items():
+        rows.append(c)
+        costs.append(base[:, 0])
+        for k, scale in enumerate(scales):
+            rows.append(f"{c} tuned" if k == 0 else f"{c} tuned s{k}")
+            costs.append(scale * base[:, 0] * rng.uniform(0.99, 1.01, size=40))
+    table = ResultTable("t", tuple(rows), np.column_stack(costs),
+                        np.ones((40, len(rows)), dtype=bool))
+    verdicts = {(v.first, v.second): v for v in pair_verdicts(table, ["a", "b", "c"], [0, 1])}
+    assert verdicts["a", "b"].marks == ("worse*", "worse*")
+    assert verdicts["a", "b"].winner == "a" and verdicts["a", "b"].verdict == "a better"
+    assert verdicts["b", "c"].marks == ("better*", "worse*")
+    assert verdicts["b", "c"].winner is None and verdicts["b", "c"].verdict == TIE

@@ -106,7 +106,7 @@ class _Controller:
                 if u.shape != (len(rows), 3):
                     raise ValueError(f"torques must have shape ({len(rows)}, 3), got {u.shape}")
                 torque[rows] = u
-            except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails the running episodes, reported
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails its arms, reported
                 live = [int(i) for i in rows[running[rows]]]
                 if len(live) > 1:
                     alone.update(live)
@@ -117,7 +117,7 @@ class _Controller:
             if running[i]:
                 try:
                     torque[i] = check_action(policy.act(obs[i]))
-                except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails this episode, reported
+                except (Exception, SystemExit) as exc:  # noqa: BLE001 - fails this arm
                     errors[int(i)] = f"{type(exc).__name__}: {exc}"
 
 

@@ -22,7 +22,7 @@ from evaluate.studies.tuning.selection import (VALIDATION_CANDIDATES, ResultTabl
                                                pareto_front)
 from evaluate.studies.tuning.space import EDGE_FRACTION, default_point
 from evaluate.studies.tuning.study import completed, is_feasible
-from evaluate.studies.tuning.verdicts import TIE, pair_verdicts, seed_scores
+from evaluate.studies.tuning.verdicts import TIE, PairVerdict, pair_verdicts, seed_scores
 
 __all__ = ["gains_markdown", "pareto_figure", "report_markdown", "table_markdown"]
 
@@ -146,19 +146,16 @@ def _verdicts_markdown(tables: Sequence[ResultTable], controllers: Sequence[str]
                   "Test B: verdict | Holds on B |", "| --- | --- | --- | --- | --- | --- | --- |"]
         for va, vb in zip(pair_verdicts(a, controllers, seeds),
                           pair_verdicts(b, controllers, seeds)):
-            holds = ("-" if va.verdict == TIE else "yes" if vb.verdict == va.verdict else "no")
+            holds = ("-" if va.winner is None else "yes" if vb.winner == va.winner else "no")
             lines.append(f"| {label(va.first)} | {label(va.second)} | {' '.join(va.marks)} | "
-                         f"{_named(va.verdict)} | {' '.join(vb.marks)} | {_named(vb.verdict)} | "
+                         f"{_named(va)} | {' '.join(vb.marks)} | {_named(vb)} | "
                          f"{holds} |")
     return "\n".join(lines) + "\n"
 
 
-def _named(verdict: str) -> str:
+def _named(verdict: PairVerdict) -> str:
     """A verdict with the controller's label (``"PID better"``)."""
-    if verdict == TIE:
-        return verdict
-    controller, _, rest = verdict.partition(" ")
-    return f"{label(controller)} {rest}"
+    return TIE if verdict.winner is None else f"{label(verdict.winner)} better"
 
 
 def report_markdown(record: Mapping[str, Any],

@@ -49,14 +49,19 @@ class PairVerdict:
     marks : tuple of str
         Per study seed, how ``second`` compares with ``first``: ``"better*"``, ``"worse*"``
         or ``"n.s."`` (Holm-corrected over the pairs of that seed).
-    verdict : str
-        ``"<first> better"``, ``"<second> better"`` or :data:`TIE`.
+    winner : str or None
+        The controller every study seed finds significantly better, or None (a tie).
     """
 
     first: str
     second: str
     marks: tuple[str, ...]
-    verdict: str
+    winner: str | None
+
+    @property
+    def verdict(self) -> str:
+        """``"<winner> better"``, or :data:`TIE`."""
+        return TIE if self.winner is None else f"{self.winner} better"
 
 
 def pair_verdicts(table: ResultTable, controllers: Sequence[str], seeds: Sequence[int],
@@ -64,14 +69,14 @@ def pair_verdicts(table: ResultTable, controllers: Sequence[str], seeds: Sequenc
     """Every pair of ``controllers`` on ``table``: the per-seed marks and the verdict that
     holds for every study seed (module docstring)."""
     ranked = np.where(table.completed, table.costs, np.inf)
+    columns = {c: _columns(table, c, seeds) for c in controllers}
     pairs = list(combinations(controllers, 2))
     marks: dict[tuple[str, str], list[str]] = {pair: [] for pair in pairs}
-    for k, seed in enumerate(seeds):
+    for k in range(len(seeds)):
         tests = []
         for first, second in pairs:
-            a = ranked[:, table.rows.index(row_name(first, k, seed))]
-            b = ranked[:, table.rows.index(row_name(second, k, seed))]
-            tests.append(significance.wilcoxon_holm(np.column_stack([a, b]), best=0)[1])
+            paired = ranked[:, [columns[first][k], columns[second][k]]]
+            tests.append(significance.wilcoxon_holm(paired, best=0)[1])
         tested = [i for i, t in enumerate(tests) if t.p_value is not None]
         adjusted = dict(zip(tested, significance.holm([tests[i].p_value for i in tested])))
         for i, pair in enumerate(pairs):
@@ -80,7 +85,6 @@ def pair_verdicts(table: ResultTable, controllers: Sequence[str], seeds: Sequenc
     verdicts = []
     for first, second in pairs:
         seen = set(marks[first, second])
-        verdict = (f"{second} better" if seen == {"better*"} else
-                   f"{first} better" if seen == {"worse*"} else TIE)
-        verdicts.append(PairVerdict(first, second, tuple(marks[first, second]), verdict))
+        winner = second if seen == {"better*"} else first if seen == {"worse*"} else None
+        verdicts.append(PairVerdict(first, second, tuple(marks[first, second]), winner))
     return verdicts
