@@ -432,3 +432,12 @@ def test_a_verdict_is_stated_only_where_every_study_seed_shows_it():
     assert verdicts["a", "b"].winner == "a" and verdicts["a", "b"].verdict == "a better"
     assert verdicts["b", "c"].marks == ("better*", "worse*")
     assert verdicts["b", "c"].winner is None and verdicts["b", "c"].verdict == TIE
+
+
+@pytest.mark.parametrize("seeds", ["1,1", "0,x", "-1", ""])
+def test_bad_study_seeds_are_a_usage_error(seeds, capsys):
+    from evaluate.cli import puma_tune
+
+    with pytest.raises(SystemExit) as stop:
+        puma_tune.main(["--seeds", seeds, "--storage", "unused.journal"])
+    assert stop.value.code == 2 and "--seeds" in capsys.readouterr().err
