@@ -82,14 +82,18 @@ def curves_figure(analysis: Mapping[str, Mapping[str, Any]]) -> Figure:
                   in points.items())
     references = {(a["reference"]["controller"], a["reference"]["gains"]):
                   a["reference_validation_score"] for a in analysis.values()}
-    for (controller, gains), score in references.items():
+    above = None  # the score of the last label written above its line, highest first
+    for (controller, gains), score in sorted(references.items(), key=lambda r: -r[1]):
         for axes in (by_steps, by_time):
             axes.axhline(score, color="0.4", linestyle="--", linewidth=1.0)
         beyond = "" if low <= score <= high else (
             f": {score:.3g}, {'above' if score > high else 'below'} the axis")
+        # a line within a factor 2 below a labelled one takes its label under it
+        under = score > high or (above is not None and score > above / 2.0)
+        above = None if under else score
         by_time.annotate(f"{controller} ({gains}) alone{beyond}", (1.0, min(max(score, low), high)),
                          xycoords=("axes fraction", "data"), ha="right",
-                         va="top" if score > high else "bottom", fontsize=7, color="0.3")
+                         va="top" if under else "bottom", fontsize=7, color="0.3")
     by_steps.set_xlabel("simulation steps (millions)")
     by_time.set_xlabel("wall-clock time of a run (min, median over seeds)")
     by_steps.set_ylabel("validation score: geometric mean of\nthe episode costs (rad s)")
