@@ -1,8 +1,9 @@
 """N arms, each with its scenario, as the arrays the step of :mod:`puma_env.kernels` runs on.
 
-:class:`ArmBatch` turns scenarios into a parameter row and padded tables per arm, holds each
-arm's state and memory, and steps or resets the arms with the compiled kernels: the one batch
-type of the single env (N = 1), the vector env and the feasibility check.
+:class:`ArmBatch` turns scenarios into parameters and padded tables per arm, holds each arm's
+state and memory, and steps or resets the arms with the compiled kernels: the one batch type
+of the single env (N = 1), the vector env and the feasibility check. Every array has the arms
+on its last axis (structure of arrays, :mod:`puma_env.layout`).
 """
 
 from __future__ import annotations
@@ -14,12 +15,12 @@ import numpy as np
 from puma_env import sensors as sensor_models
 from puma_env.faults import FAULT_KINDS
 from puma_env.jit import run_in_blocks
-from puma_env.kernels import begin_step, finish_step, reset_rows, step_rows
+from puma_env.kernels import begin_rows, commit_rows, finish_rows, reset_rows, step_rows
 from puma_env.layout import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY, P_DT,
                              P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
                              P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
                              P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
-                             P_TRAVEL, P_WEIGHTS, S_SIZE)
+                             P_TRAVEL, P_WEIGHTS, S_SIZE, W_SIZE)
 from puma_env.scenario import Scenario
 from puma_env.sensors import SENSOR_FAULT_KINDS
 from puma_env.typing import BoolArray, FloatArray
@@ -44,16 +45,19 @@ class ArmBatch:
 
     Attributes
     ----------
-    x : ndarray, shape (N, 6)
+    x : ndarray, shape (6, N)
         True state [q, q'] of each arm.
     steps : ndarray of int64, shape (N,)
         Steps taken in the current episode.
-    held, locked : ndarray, shape (N, 3)
+    held, locked : ndarray, shape (3, N)
         Lock-in-place memory of the actuator faults.
-    torque : ndarray, shape (N, 3)
+    torque : ndarray, shape (3, N)
         The actuators' torque over the last step (their lag and rate-limit state, N m).
-    memory : ndarray, shape (N, 21)
-        Sensor memory (layout ``S_*``); ``delay`` the delay line of readings, (N, D + 1, 6).
+    memory : ndarray, shape (21, N)
+        Sensor memory (layout ``S_*``); ``delay`` the delay line of readings, (D + 1, 6, N).
+    params : ndarray, shape (34, N)
+        Parameters (layout ``P_*``); ``knots`` (K, 2, N), ``sines`` (C, 4, N), ``faults`` and
+        ``sensor_faults`` (F, 6, N) the scenario tables, padded with zeros.
     """
 
     #: The per-arm scenario tables, which :meth:`load` writes (and may grow).
@@ -64,18 +68,19 @@ class ArmBatch:
         self.num_arms = n
         self.bounds = np.ascontiguousarray(bounds, dtype=np.float64)
         self.reward_weights = tuple(float(w) for w in reward_weights)
-        self.params = np.zeros((n, P_SIZE))
-        self.knots = np.zeros((n, 1, 2))
-        self.sines = np.zeros((n, 1, 4))
-        self.faults = np.zeros((n, 1, FAULT_SIZE))
-        self.sensor_faults = np.zeros((n, 1, FAULT_SIZE))
-        self.x = np.zeros((n, 6))
+        self.params = np.zeros((P_SIZE, n))
+        self.knots = np.zeros((1, 2, n))
+        self.sines = np.zeros((1, 4, n))
+        self.faults = np.zeros((1, FAULT_SIZE, n))
+        self.sensor_faults = np.zeros((1, FAULT_SIZE, n))
+        self.x = np.zeros((6, n))
         self.steps = np.zeros(n, dtype=np.int64)
-        self.held = np.zeros((n, 3))
-        self.locked = np.zeros((n, 3), dtype=bool)
-        self.torque = np.zeros((n, 3))
-        self.memory = np.zeros((n, S_SIZE))
-        self.delay = np.zeros((n, 1, 6))
+        self.held = np.zeros((3, n))
+        self.locked = np.zeros((3, n), dtype=bool)
+        self.torque = np.zeros((3, n))
+        self.memory = np.zeros((S_SIZE, n))
+        self.delay = np.zeros((1, 6, n))
+        self.work = np.zeros((W_SIZE, n))  # a step's intermediate values (layout W_*)
         self._all = np.ones(n, dtype=bool)
 
     def load(self, i: int, scenario: Scenario, noise_key: int = 0) -> None:
@@ -94,11 +99,13 @@ class ArmBatch:
         self.faults = _fit(self.faults, len(faults))
         self.sensor_faults = _fit(self.sensor_faults, len(sensor_faults))
         self.delay = _fit(self.delay, delay + 1)
-        self.knots[i, :len(times)] = np.column_stack([times, masses])
-        self.sines[i, :len(joints)] = np.column_stack([joints, amplitudes, frequencies, phases])
-        self.faults[i, :len(faults)] = faults
-        self.sensor_faults[i, :len(sensor_faults)] = sensor_faults
-        p = self.params[i]
+        for table, rows in ((self.knots, np.column_stack([times, masses])),
+                            (self.sines, np.column_stack([joints, amplitudes, frequencies,
+                                                          phases])),
+                            (self.faults, faults), (self.sensor_faults, sensor_faults)):
+            table[:, :, i] = 0.0  # the step sums every row of sines: padding must add nothing
+            table[:len(rows), :, i] = rows
+        p = self.params[:, i]
         p[P_DT] = scenario.dt
         p[P_NUM_STEPS] = scenario.num_steps
         p[P_LIMIT:P_LIMIT + 3] = scenario.torque_limit
@@ -125,7 +132,7 @@ class ArmBatch:
         """Give every arm the tables of arm ``source``."""
         for name in self.TABLES:
             table = getattr(self, name)
-            table[:] = table[source]
+            table[:] = table[..., source:source + 1]
 
     def reset(self, mask: BoolArray, out: FloatArray) -> None:
         """Reset the masked arms to rest at q(0); their output rows get the reset values."""
@@ -135,7 +142,8 @@ class ArmBatch:
 
     def step(self, commands: FloatArray, out: FloatArray, active: BoolArray | None = None,
              threads: int = 1) -> None:
-        """Step the active arms (all by default) under ``commands`` (N, 3); rows into ``out``.
+        """Step the active arms (all by default) under ``commands`` (3, N); the outputs into
+        ``out`` (OUT_SIZE, N).
 
         With ``threads`` > 1 (and numba), blocks of arms are stepped on that many threads;
         the results do not depend on it.
@@ -143,18 +151,19 @@ class ArmBatch:
         run_in_blocks(step_rows, self.num_arms, threads, self.params, self.knots, self.sines,
                       self.faults, self.sensor_faults, self.x, self.steps, self.held,
                       self.locked, self.torque, self.memory, self.delay, commands,
-                      self._all if active is None else active, out, self.bounds)
+                      self._all if active is None else active, out, self.bounds, self.work)
 
     def step_arm(self, i: int, commands: FloatArray, out: FloatArray, advance: Advance) -> None:
         """Step arm ``i`` with the integration done by ``advance`` (any model or integrator);
         everything else as :meth:`step` does it."""
-        torque_cost = begin_step(i, self.params, self.sines, self.faults, self.steps, self.held,
-                                 self.locked, self.torque, commands, out)
-        x_new = np.asarray(advance(float(out[i, OUT_STEP_START]), self.x[i].copy(),
-                                   out[i, OUT_DELIVERED:OUT_DELIVERED + 3].copy()),
-                           dtype=np.float64)
-        finish_step(i, self.params, self.knots, self.sensor_faults, self.x, x_new, self.steps,
-                    self.memory, self.delay, torque_cost, out, self.bounds)
+        begin_rows(i, i + 1, self.params, self.sines, self.faults, self.steps, self.held,
+                   self.locked, self.torque, commands, out, self.work)
+        x_new = np.asarray(advance(float(out[OUT_STEP_START, i]), self.x[:, i].copy(),
+                                   out[OUT_DELIVERED:OUT_DELIVERED + 3, i].copy()),
+                           dtype=np.float64).reshape(6, 1)
+        commit_rows(i, i + 1, self.x, x_new, self.steps, out)
+        finish_rows(i, i + 1, self.params, self.knots, self.sensor_faults, self.x, self.steps,
+                    self.memory, self.delay, out, self.bounds, self.work)
 
 
 def noise_key(scenario: Scenario, rng: Any) -> int:
@@ -176,10 +185,10 @@ def _rows(faults: Sequence[Any], kinds: dict[str, type], path: str) -> FloatArra
 
 
 def _fit(table: FloatArray, rows: int) -> FloatArray:
-    """``table`` (N, R, C) grown to hold at least ``rows`` rows per arm."""
-    if rows <= table.shape[1]:
+    """``table`` (R, C, N) grown to hold at least ``rows`` rows per arm."""
+    if rows <= table.shape[0]:
         return table
-    grown = np.zeros((table.shape[0], rows, table.shape[2]))
-    grown[:, :table.shape[1]] = table
+    grown = np.zeros((rows, *table.shape[1:]))
+    grown[:table.shape[0]] = table
     return grown
 

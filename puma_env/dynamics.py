@@ -32,7 +32,8 @@ from puma_env.typing import FloatArray
 
 __all__ = ["AKB_GRAVITY", "AKB_INERTIA", "AKB_MOTOR_INERTIA", "LINK_A2", "LINK_A3", "LINK_D2",
            "LINK_D3", "LINK_D4", "STANDARD_GRAVITY", "AKB1986Model", "ArmModel",
-           "akb_acceleration", "akb_inverse_dynamics", "make_model"]
+           "akb_acceleration", "akb_acceleration_of_angles", "akb_inverse_dynamics",
+           "make_model"]
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the paper's g = [0, 0, 9.81] (eq. 2)
 
@@ -200,10 +201,18 @@ def akb_acceleration(q1, q2, q3, qd1, qd2, qd3, tau1, tau2, tau3, m0):
 
     ``(M + m0 J^T J) q'' = tau - C q' - G - m0 J^T (J' q' + g)``; returns (qdd1, qdd2, qdd3).
     """
-    s1, c1 = np.sin(q1), np.cos(q1)
-    s2, c2 = np.sin(q2), np.cos(q2)
-    s3, c3 = np.sin(q3), np.cos(q3)
-    s23, c23 = np.sin(q2 + q3), np.cos(q2 + q3)
+    return akb_acceleration_of_angles(np.sin(q1), np.cos(q1), np.sin(q2), np.cos(q2),
+                                      np.sin(q3), np.cos(q3), np.sin(q2 + q3), np.cos(q2 + q3),
+                                      qd1, qd2, qd3, tau1, tau2, tau3, m0)
+
+
+def akb_acceleration_of_angles(s1, c1, s2, c2, s3, c3, s23, c23, qd1, qd2, qd3, tau1, tau2,
+                               tau3, m0):
+    """:func:`akb_acceleration` given the sines and cosines of q1, q2, q3 and q2 + q3.
+
+    The compiled step computes those itself (:func:`puma_env.trig.sincos`), for many arms at
+    once.
+    """
     m11, m12, m13, m22, m23, m33, b1, b2, b3, g1, g2, g3 = _akb_rigid(
         s2, c2, s3, c3, s23, c23, qd1, qd2, qd3)
     j11, j12, j13, j21, j22, j23, j31, j32, j33 = _wrist_jacobian(s1, c1, s2, c2, s23, c23)

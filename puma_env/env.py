@@ -280,7 +280,7 @@ class PumaFaultyEnv(gym.Env):
         # The arm's state lives in this batch of one, for both backends.
         self._arms = batch.ArmBatch(1, self.observation_space.high,
                                       astuple(self.reward_weights))
-        self._x = self._arms.x[0]  # the true state [q, q'], a view updated in place
+        self._x = self._arms.x[:, 0]  # the true state [q, q'], a view updated in place
         self._renderer = None
         self._start(scenario)
 
@@ -298,14 +298,14 @@ class PumaFaultyEnv(gym.Env):
         Either raises before changing anything (:meth:`batch.ArmBatch.load` checks before it
         writes) or starts the episode.
         """
-        out = np.zeros((1, layout.OUT_SIZE))
+        out = np.zeros((layout.OUT_SIZE, 1))
         self._arms.load(0, scenario, noise_key)
         self._arms.reset(np.ones(1, dtype=bool), out)
         self.scenario = scenario
         self._labels = LabelSchedule(scenario)
         self._diverged = False
         self._wrist_path: list[FloatArray] = []
-        return out[0]
+        return out[:, 0]
 
     @property
     def limits(self) -> PlantLimits:
@@ -356,12 +356,12 @@ class PumaFaultyEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
         command = check_action(action)
-        out = np.empty((1, layout.OUT_SIZE))
+        out = np.empty((layout.OUT_SIZE, 1))
         if self._compiled:  # the whole step in one compiled call
-            self._arms.step(command.reshape(1, 3), out)
+            self._arms.step(command.reshape(3, 1), out)
         else:  # the same step, integrated by this env's model and integrator
-            self._arms.step_arm(0, command.reshape(1, 3), out, self._advance)
-        row = out[0]
+            self._arms.step_arm(0, command.reshape(3, 1), out, self._advance)
+        row = out[:, 0]
         obs, info = self._read(row)
         self._diverged = info["diverged"]
         if self.render_mode == "human":

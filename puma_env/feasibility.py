@@ -289,11 +289,11 @@ def _pinned_acceleration(j, t, qj, vj, torque, params, knots, sines):
     v = np.empty(3)
     a = np.empty(3)
     for k in range(3):
-        q[k], v[k], a[k] = cycloid(params[0, P_Q0 + k], params[0, P_TRAVEL + k],
-                                   params[0, P_T_FINAL], t)
+        q[k], v[k], a[k] = cycloid(params[P_Q0 + k, 0], params[P_TRAVEL + k, 0],
+                                   params[P_T_FINAL, 0], t)
     q[j], v[j] = qj, vj
-    d = disturbance_torque(t, sines, 0, int(params[0, P_NUM_SINES]))
-    m0 = payload_mass(t, knots, 0, int(params[0, P_NUM_KNOTS]))
+    d = disturbance_torque(t, sines, 0, int(params[P_NUM_SINES, 0]))
+    m0 = payload_mass(t, knots, 0, int(params[P_NUM_KNOTS, 0]))
     tau = np.zeros(3)
     tau[j] = torque + d[j]
     c = np.array(akb_acceleration(q[0], q[1], q[2], v[0], v[1], v[2], tau[0], tau[1], tau[2],
@@ -336,27 +336,27 @@ def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
     runaway : int
         The step whose end state left the bounds, -1 if none did.
     """
-    dt = params[0, P_DT]
+    dt = params[P_DT, 0]
     h = 0.5 * dt
-    start, travel, t_final = params[0, P_Q0 + j], params[0, P_TRAVEL + j], params[0, P_T_FINAL]
+    start, travel, t_final = params[P_Q0 + j, 0], params[P_TRAVEL + j, 0], params[P_T_FINAL, 0]
     qj, vj, _ = cycloid(start, travel, t_final, first * dt)
-    out = np.zeros((1, OUT_SIZE))
-    held = np.zeros((1, 3))
-    locked = np.zeros((1, 3), dtype=np.bool_)
+    out = np.zeros((OUT_SIZE, 1))
+    held = np.zeros((3, 1))
+    locked = np.zeros((3, 1), dtype=np.bool_)
     first_torque = deviation = released = 0.0
-    for k in range(first, int(params[0, P_NUM_STEPS])):
+    for k in range(first, int(params[P_NUM_STEPS, 0])):
         if k == stop:
             released = vj
         if k >= stop and vj * released <= 0.0:
             break  # stopped
         t = k * dt
         for m in range(3):
-            limit = params[0, P_LIMIT + m]
-            out[0, OUT_DELIVERED + m] = min(max(commands[k, m], -limit), limit)
+            limit = params[P_LIMIT + m, 0]
+            out[OUT_DELIVERED + m, 0] = min(max(commands[k, m], -limit), limit)
         if k >= stop:
-            out[0, OUT_DELIVERED + j] = -params[0, P_LIMIT + j] * np.sign(vj)
-        deliver(out, 0, faults, int(params[0, P_NUM_FAULTS]), t, held, locked)
-        u = out[0, OUT_DELIVERED + j]
+            out[OUT_DELIVERED + j, 0] = -params[P_LIMIT + j, 0] * np.sign(vj)
+        deliver(out, 0, faults, int(params[P_NUM_FAULTS, 0]), t, held, locked)
+        u = out[OUT_DELIVERED + j, 0]
         if k == first:
             first_torque = u
         a1 = _pinned_acceleration(j, t, qj, vj, u, params, knots, sines)

@@ -27,20 +27,29 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 try:  # numba is a dependency, but optional at run time
     import numba
 except ImportError:  # pragma: no cover - exercised in a subprocess by tests/test_compiled_vs_reference.py
     numba = None
 
-__all__ = ["MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "PARALLEL_MIN_ROWS", "SOURCE_DIGEST",
+__all__ = ["MIN_BLOCK_ROWS", "NUMBA_AVAILABLE", "PARALLEL_MIN_ROWS", "SOURCE_DIGEST", "arm_index",
            "compile_functions", "jit", "jit_kernel", "run_in_blocks"]
 
 #: Whether the kernels are compiled (numba importable and not disabled).
 NUMBA_AVAILABLE = numba is not None and not numba.config.DISABLE_JIT
 
+#: Converts an arm index to the unsigned type of the kernels' vectorized loops,
+#: ``range(arm_index(start), arm_index(stop))``: numba checks a signed index for negative
+#: values (Python's wraparound), which makes the addresses non-affine in the loop counter and
+#: keeps LLVM from vectorizing the loop; an unsigned one needs no check. Keep arithmetic off
+#: it (numba types uint64 + int64 as a float).
+arm_index = np.uint64
+
 #: The modules whose functions the compiled step inlines (their sources make the digest).
-_SOURCES = ("actuator", "compiling", "dynamics", "faults", "feasibility", "kernels",
-            "reference", "sensors")
+_SOURCES = ("actuator", "dynamics", "faults", "feasibility", "kernels", "layout",
+            "observation", "reference", "sensors", "trig")
 
 
 def _source_digest() -> str:
@@ -86,11 +95,14 @@ def jit_kernel(func: Callable) -> Callable:
     return jit(func, nogil=True)
 
 
-def compile_functions(module: types.ModuleType, names: tuple[str, ...]) -> dict[str, Callable]:
+def compile_functions(module: types.ModuleType, names: tuple[str, ...],
+                      **options: Any) -> dict[str, Callable]:
     """The functions ``names`` of ``module``, compiled, each calling the compiled others.
 
     Each function is re-bound to a copy of the module's namespace in which its callees among
-    ``names`` are the compiled versions, then jitted: the formulas stay in ``module`` alone,
+    ``names`` are the compiled versions, then jitted with ``options`` (``inline="always"``:
+    numba inlines them into their callers, so a loop over arms that calls them can be
+    vectorized; LLVM would not inline the larger ones): the formulas stay in ``module`` alone,
     and the module's own functions stay plain numpy code. Without numba, the functions
     themselves.
     """
@@ -98,7 +110,7 @@ def compile_functions(module: types.ModuleType, names: tuple[str, ...]) -> dict[
         return {name: getattr(module, name) for name in names}
     namespace = dict(vars(module))
     for name in names:
-        namespace[name] = numba.njit(cache=True, error_model="numpy")(
+        namespace[name] = numba.njit(cache=True, error_model="numpy", **options)(
             _named_copy(getattr(module, name), namespace))
     return {name: namespace[name] for name in names}
 

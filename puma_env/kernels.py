@@ -1,27 +1,35 @@
-"""One control step of N faulty arms, fused: the step every backend and env runs.
+"""One control step of N faulty arms, in passes over chunks of arms: the step every backend
+and env runs.
 
 The laws are not written here. The closed-form AKB dynamics are the elementwise functions of
 :mod:`puma_env.dynamics`, the actuator laws those of :mod:`puma_env.actuator` and
 :mod:`puma_env.faults` (eq. 5), the measurement chain that of :mod:`puma_env.sensors`, the
-reference eq. (48) of :mod:`puma_env.reference`; :mod:`puma_env.jit` compiles those same
-functions. What this module adds is the glue of one control step of arm ``i``, written as
-scalar loops so numba fuses it into one pass over the arms:
+reference eq. (48) of :mod:`puma_env.reference`, the sines those of :mod:`puma_env.trig`;
+:mod:`puma_env.jit` compiles those same functions. What this module adds is the glue of one
+control step.
 
-1. :func:`begin_step`: saturation of the command, the actuator's lag and rate limit, then the
-   actuator faults, evaluated at the start of the step;
-2. the integration over ``dt`` with the torque held: RK4 (:func:`rk4_arm`) with the payload
-   m0(t) and the disturbance tau_d(t) at the stage times, in the compiled step; the env's
-   numpy path integrates here with any model and integrator instead;
-3. :func:`finish_step`: the divergence check, the measurement (:func:`measure`), the
-   reference at the new time, the reward and the observation, written into one output row per
-   arm.
+Layout: structure of arrays. Every array of :class:`puma_env.batch.ArmBatch` has the arms on
+its last axis (the state ``x[k, i]``, the parameters ``params[P_*, i]``, the output
+``out[OUT_*, i]``, the fault tables ``faults[f, field, i]``; row layouts in
+:mod:`puma_env.layout`), so one quantity of consecutive arms is contiguous. The step runs over
+chunks of at most :data:`CHUNK` consecutive arms (their rows stay in the L2 cache), in passes:
 
-So the env's two backends differ only in step 2, and the compiled and numpy paths share every
-other line. The kernels read scenarios as arrays with a leading batch axis
-(:class:`puma_env.batch.ArmBatch`): a float parameter row per arm, padded tables of payload
-knots, disturbance components, actuator and sensor faults with their counts in the parameter
-row, and the per-arm memory of actuators, sensors and the delay line; the row layouts
-(``P_*``, ``S_*``, ``OUT_*``) are in :mod:`puma_env.layout`.
+1. :func:`begin_rows`: the saturation of the command and the actuator's lag and rate limit
+   (a vectorized loop), the actuator faults (a loop over the arms that have any), and the
+   disturbance tau_d at the step's start, middle and end (a vectorized loop per sinusoid);
+2. the integration over ``dt`` with the torque held: RK4 with the payload m0 and tau_d at the
+   stage times, the sines and cosines of the joint angles by :func:`puma_env.trig.sincos`, the
+   divergence check and the new state (:func:`integrate_rows`, a vectorized loop); the env's
+   numpy path integrates with any model and integrator instead (:func:`commit_rows`);
+3. :func:`finish_rows`: the payload at the new time and the measurement chain of the arms
+   whose sensors are not ideal (a loop over arms), then the reference at the new time, the
+   reward and the observation (a vectorized loop).
+
+A vectorized loop is one the compiler turns into packed vector instructions (four arms per
+instruction with AVX2): its body has no call it cannot inline, no branch it cannot turn into a
+select, and unsigned arm indices (:data:`puma_env.jit.arm_index`), so its addresses are affine
+(``tests/test_kernels.py`` reads the machine code to check it). So the env's two backends
+differ only in step 2, and the compiled and numpy paths share every other line.
 """
 
 from __future__ import annotations
@@ -29,11 +37,11 @@ from __future__ import annotations
 import numpy as np
 
 from puma_env import actuator as actuator_models
-from puma_env import dynamics, reference
+from puma_env import dynamics, reference, trig
 from puma_env import faults as fault_models
 from puma_env import sensors as sensor_models
 from puma_env.faults import LOCK_IN_PLACE
-from puma_env.jit import compile_functions, jit
+from puma_env.jit import arm_index, compile_functions, jit
 from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVERED,
                              OUT_DISTURBANCE, OUT_ERROR, OUT_FAULT, OUT_OBS, OUT_PAYLOAD,
                              OUT_READING, OUT_REWARD, OUT_SIZE, OUT_STEP_START, OUT_TERMINATED,
@@ -41,28 +49,38 @@ from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVER
                              P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE, P_NOISE_KEY,
                              P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
                              P_NUM_STEPS, P_Q0, P_RESOLUTION, P_T_FINAL, P_TRAVEL, P_WEIGHTS,
-                             S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK)
+                             S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK, W_DISTURBANCE_MID,
+                             W_TORQUE_COST)
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.sensors import STUCK
 
-__all__ = ["DIVERGENCE_LIMITS", "akb_acceleration", "akb_inverse_dynamics", "begin_step",
-           "cycloid", "deliver", "disturbance_torque", "finish_step", "measure", "payload_mass",
-           "reset_rows", "rk4_arm", "step_rows"]
+__all__ = ["CHUNK", "DIVERGENCE_LIMITS", "akb_acceleration", "akb_inverse_dynamics",
+           "begin_rows", "commit_rows", "cycloid", "deliver", "disturbance_torque",
+           "finish_rows", "integrate_rows", "payload_mass", "reset_rows", "rk4_arm",
+           "sincos", "step_rows"]
 
 _DYNAMICS = compile_functions(dynamics, (
     "_akb_mass", "_akb_velocity_coefficients", "_akb_velocity_torque", "_akb_gravity",
     "_akb_rigid", "_wrist_terms", "_wrist_jacobian", "_wrist_jacobian_dot", "_solve_symmetric3",
-    "akb_acceleration", "akb_inverse_dynamics"))
+    "akb_acceleration_of_angles", "akb_acceleration", "akb_inverse_dynamics"), inline="always")
 #: ``akb_acceleration(q1, q2, q3, qd1, qd2, qd3, tau1, tau2, tau3, m0) -> (qdd1, qdd2, qdd3)``.
 akb_acceleration = _DYNAMICS["akb_acceleration"]
+akb_acceleration_of_angles = _DYNAMICS["akb_acceleration_of_angles"]
 #: ``akb_inverse_dynamics(q1, q2, q3, qd1, qd2, qd3, qdd1, qdd2, qdd3) -> (tau1, tau2, tau3)``,
 #: the nominal computed-torque step of the model-based controllers.
 akb_inverse_dynamics = _DYNAMICS["akb_inverse_dynamics"]
+_REFERENCE = compile_functions(reference, ("cycloid_phase", "cycloid_of_phase", "cycloid"),
+                               inline="always")
 #: ``reference.cycloid``, eq. (48).
-cycloid = jit(reference.cycloid)
+cycloid = _REFERENCE["cycloid"]
+cycloid_phase, cycloid_of_phase = _REFERENCE["cycloid_phase"], _REFERENCE["cycloid_of_phase"]
+_TRIG = compile_functions(trig, ("sincos", "sine"), inline="always")
+#: ``trig.sincos``: ``(sin x, cos x)`` in arithmetic, for vectorized loops.
+sincos = _TRIG["sincos"]
+sine = _TRIG["sine"]
 fault_is_active = jit(fault_models.fault_is_active)
 faulty_torque = jit(fault_models.faulty_torque)  # eq. (5) and its kin
-actuator_output = jit(actuator_models.actuator_output)
+actuator_output = jit(actuator_models.actuator_output, inline="always")
 _SENSORS = compile_functions(sensor_models, ("quantize", "uniform_draw", "normal_pair",
                                              "sensor_reading", "filtered_rate"))
 quantize, normal_pair, sensor_reading, filtered_rate = (_SENSORS[name] for name in (
@@ -70,329 +88,485 @@ quantize, normal_pair, sensor_reading, filtered_rate = (_SENSORS[name] for name 
 
 #: Divergence limits on |q| (rad) and |q'| (rad/s): beyond them a run has diverged.
 DIVERGENCE_LIMITS = np.array([MAX_JOINT_ANGLE] * 3 + [MAX_JOINT_RATE] * 3)
+#: Most arms a pass covers at once: their rows of every array (about 1.2 KB an arm) stay in
+#: the L2 cache from one pass to the next.
+CHUNK = 128
 
-# --- scalar kernels ---------------------------------------------------------------------------
-# They index the batch tables by arm (``i``) instead of slicing them: no array is created per
-# arm, so the loop over arms allocates nothing.
+# --- laws of one arm, on scalars ---------------------------------------------------------------
 
 
 @jit
 def payload_mass(t, knots, i, count):
-    """m0(t) of arm ``i``: ``np.interp(t, times, masses)`` on rows ``knots[i, :count]``.
+    """m0(t) of arm ``i``: ``np.interp(t, times, masses)`` on ``knots[:count, :, i]``.
 
-    ``knots`` has shape (N, K, 2), rows (time, mass) with times strictly increasing; the mass
+    ``knots`` has shape (K, 2, N), rows (time, mass) with times strictly increasing; the mass
     is constant outside them.
     """
-    if t <= knots[i, 0, 0]:
-        return knots[i, 0, 1]
+    if t <= knots[0, 0, i]:
+        return knots[0, 1, i]
     last = count - 1
-    if t >= knots[i, last, 0]:
-        return knots[i, last, 1]
+    if t >= knots[last, 0, i]:
+        return knots[last, 1, i]
     j = 0
-    while knots[i, j + 1, 0] <= t:
+    while knots[j + 1, 0, i] <= t:
         j += 1
-    if t == knots[i, j, 0]:
-        return knots[i, j, 1]
-    slope = (knots[i, j + 1, 1] - knots[i, j, 1]) / (knots[i, j + 1, 0] - knots[i, j, 0])
-    return slope * (t - knots[i, j, 0]) + knots[i, j, 1]
+    if t == knots[j, 0, i]:
+        return knots[j, 1, i]
+    slope = (knots[j + 1, 1, i] - knots[j, 1, i]) / (knots[j + 1, 0, i] - knots[j, 0, i])
+    return slope * (t - knots[j, 0, i]) + knots[j, 1, i]
 
 
 @jit
 def disturbance_torque(t, sines, i, count):
-    """tau_d(t) of arm ``i`` (N m), from rows (joint, amplitude, angular frequency, phase)."""
+    """tau_d(t) of arm ``i`` (N m), from ``sines[:count, :, i]``, rows (joint, amplitude,
+    angular frequency, phase); the same sums as the vectorized pass of :func:`begin_rows`."""
     d1 = d2 = d3 = 0.0
     for c in range(count):
-        value = sines[i, c, 1] * np.sin(sines[i, c, 2] * t + sines[i, c, 3])
-        joint = int(sines[i, c, 0])
-        if joint == 0:
-            d1 += value
-        elif joint == 1:
-            d2 += value
-        else:
-            d3 += value
+        value = sines[c, 1, i] * sine(sines[c, 2, i] * t + sines[c, 3, i])
+        joint = sines[c, 0, i]
+        d1 += value if joint == 0.0 else 0.0
+        d2 += value if joint == 1.0 else 0.0
+        d3 += value if joint == 2.0 else 0.0
     return d1, d2, d3
 
 
-@jit
-def rk4_arm(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots, num_sines):
-    """One RK4 step of eq. (1)-(2) of arm ``i`` with the torque (u1, u2, u3) held.
-
-    The same arithmetic as :func:`puma_env.integrators.rk4_step` on
-    :func:`puma_env.plant.arm_derivative`: stages at t, t + dt/2 (twice) and t + dt, with the
-    payload and the disturbance at each stage time. Returns the new state [q, q'] (6 floats).
-    """
-    return _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots,
-                num_sines, disturbance_torque(t, sines, i, num_sines))
+@jit(inline="always")
+def _acceleration(q1, q2, q3, v1, v2, v3, u1, u2, u3, m0):
+    """Eq. (1)-(2) solved for q'', with the sines of :func:`puma_env.trig.sincos`."""
+    s1, c1 = sincos(q1)
+    s2, c2 = sincos(q2)
+    s3, c3 = sincos(q3)
+    s23, c23 = sincos(q2 + q3)
+    return akb_acceleration_of_angles(s1, c1, s2, c2, s3, c3, s23, c23, v1, v2, v3, u1, u2, u3,
+                                      m0)
 
 
 @jit(inline="always")
-def _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots, num_sines,
-         d_start):
-    """:func:`rk4_arm` given the disturbance at the step's start, ``d_start``."""
+def _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, dt, d_start, d_mid, d_end, m_start, m_mid, m_end):
+    """One RK4 step of eq. (1)-(2) with the torque (u1, u2, u3) held, given the disturbance
+    and the payload at the stage times t, t + dt/2 and t + dt.
+
+    The same arithmetic as :func:`puma_env.integrators.rk4_step` on
+    :func:`puma_env.plant.arm_derivative`. Returns the new state [q, q'] (6 floats).
+    """
     h = 0.5 * dt
-    d_mid = disturbance_torque(t + h, sines, i, num_sines)
-    d_end = disturbance_torque(t + dt, sines, i, num_sines)
-    m_start = payload_mass(t, knots, i, num_knots)
-    m_mid = payload_mass(t + h, knots, i, num_knots)
-    m_end = payload_mass(t + dt, knots, i, num_knots)
-    a1, a2, a3 = akb_acceleration(q1, q2, q3, v1, v2, v3, u1 + d_start[0], u2 + d_start[1],
-                                  u3 + d_start[2], m_start)
+    a1, a2, a3 = _acceleration(q1, q2, q3, v1, v2, v3, u1 + d_start[0], u2 + d_start[1],
+                               u3 + d_start[2], m_start)
     p1, p2, p3 = q1 + h * v1, q2 + h * v2, q3 + h * v3  # k2 at the midpoint
     w1, w2, w3 = v1 + h * a1, v2 + h * a2, v3 + h * a3
-    b1, b2, b3 = akb_acceleration(p1, p2, p3, w1, w2, w3, u1 + d_mid[0], u2 + d_mid[1],
-                                  u3 + d_mid[2], m_mid)
+    b1, b2, b3 = _acceleration(p1, p2, p3, w1, w2, w3, u1 + d_mid[0], u2 + d_mid[1],
+                               u3 + d_mid[2], m_mid)
     r1, r2, r3 = q1 + h * w1, q2 + h * w2, q3 + h * w3  # k3 at the midpoint
     s1, s2, s3 = v1 + h * b1, v2 + h * b2, v3 + h * b3
-    c1, c2, c3 = akb_acceleration(r1, r2, r3, s1, s2, s3, u1 + d_mid[0], u2 + d_mid[1],
-                                  u3 + d_mid[2], m_mid)
+    c1, c2, c3 = _acceleration(r1, r2, r3, s1, s2, s3, u1 + d_mid[0], u2 + d_mid[1],
+                               u3 + d_mid[2], m_mid)
     e1, e2, e3 = q1 + dt * s1, q2 + dt * s2, q3 + dt * s3  # k4 at the end
     f1, f2, f3 = v1 + dt * c1, v2 + dt * c2, v3 + dt * c3
-    g1, g2, g3 = akb_acceleration(e1, e2, e3, f1, f2, f3, u1 + d_end[0], u2 + d_end[1],
-                                  u3 + d_end[2], m_end)
+    g1, g2, g3 = _acceleration(e1, e2, e3, f1, f2, f3, u1 + d_end[0], u2 + d_end[1],
+                               u3 + d_end[2], m_end)
     k = dt / 6.0
     return (q1 + k * (v1 + 2.0 * w1 + 2.0 * s1 + f1), q2 + k * (v2 + 2.0 * w2 + 2.0 * s2 + f2),
             q3 + k * (v3 + 2.0 * w3 + 2.0 * s3 + f3), v1 + k * (a1 + 2.0 * b1 + 2.0 * c1 + g1),
             v2 + k * (a2 + 2.0 * b2 + 2.0 * c2 + g2), v3 + k * (a3 + 2.0 * b3 + 2.0 * c3 + g3))
 
 
-@jit(inline="always")
+@jit
+def rk4_arm(q1, q2, q3, v1, v2, v3, u1, u2, u3, t, dt, knots, sines, i, num_knots, num_sines):
+    """One RK4 step of arm ``i`` from time ``t``, its payload and disturbance read from its
+    tables: the integration of the compiled step, for one arm. Returns [q, q'] (6 floats)."""
+    h = 0.5 * dt
+    return _rk4(q1, q2, q3, v1, v2, v3, u1, u2, u3, dt, disturbance_torque(t, sines, i, num_sines),
+                disturbance_torque(t + h, sines, i, num_sines),
+                disturbance_torque(t + dt, sines, i, num_sines),
+                payload_mass(t, knots, i, num_knots), payload_mass(t + h, knots, i, num_knots),
+                payload_mass(t + dt, knots, i, num_knots))
+
+
+@jit
 def deliver(out, i, faults, count, t, held, locked):
-    """The actuator faults on the torques in ``out[i, OUT_DELIVERED:+3]``, in place (eq. 5).
+    """The actuator faults on the torques in ``out[OUT_DELIVERED:+3, i]``, in place (eq. 5).
 
     Faults on a joint compose in table order; a lock-in-place fault freezes the torque at its
-    first active step (``held``, ``locked``: the arm's lock memory), until its end.
+    first active step (``held``, ``locked``: the arms' lock memory, shape (3, N)), until its
+    end.
     """
     locking = 0  # bit j set: joint j is held by a lock-in-place fault this step
     for f in range(count):
-        onset = faults[i, f, 2]
-        if not fault_is_active(t, onset, faults[i, f, 3]):
+        onset = faults[f, 2, i]
+        if not fault_is_active(t, onset, faults[f, 3, i]):
             continue
-        code = int(faults[i, f, 0])
-        j = int(faults[i, f, 1])
-        u = out[i, OUT_DELIVERED + j]
+        code = int(faults[f, 0, i])
+        j = int(faults[f, 1, i])
+        u = out[OUT_DELIVERED + j, i]
         if code == LOCK_IN_PLACE:
             locking |= 1 << j
-            if not locked[i, j]:
-                held[i, j] = u
-        out[i, OUT_DELIVERED + j] = faulty_torque(code, u, t, onset, faults[i, f, 4],
-                                                  faults[i, f, 5], held[i, j])  # eq. (5)
+            if not locked[j, i]:
+                held[j, i] = u
+        out[OUT_DELIVERED + j, i] = faulty_torque(code, u, t, onset, faults[f, 4, i],
+                                                  faults[f, 5, i], held[j, i])  # eq. (5)
     for j in range(3):
-        locked[i, j] = (locking >> j) & 1 == 1
+        locked[j, i] = (locking >> j) & 1 == 1
 
 
-@jit(inline="always")
-def begin_step(i, params, sines, faults, steps, held, locked, torque, commands, out):
-    """First part of a step of arm ``i``: the torque its joints get over the step.
-
-    Saturation, the actuator's lag and rate limit (``torque``: its torque over the last step,
-    updated), then the actuator faults. Writes the torque columns and the disturbance at the
-    step's start of ``out[i]`` and returns the torque cost ||u / u_max||^2 of the saturated
-    command for the reward.
-    """
-    t = steps[i] * params[i, P_DT]
-    out[i, OUT_STEP_START] = t
-    d1, d2, d3 = disturbance_torque(t, sines, i, int(params[i, P_NUM_SINES]))
-    out[i, OUT_DISTURBANCE], out[i, OUT_DISTURBANCE + 1], out[i, OUT_DISTURBANCE + 2] = d1, d2, d3
-    torque_cost = 0.0
-    for j in range(3):
-        limit = params[i, P_LIMIT + j]
-        applied = min(max(commands[i, j], -limit), limit)
-        torque[i, j] = actuator_output(applied, torque[i, j], params[i, P_LAG + j],
-                                       params[i, P_MAX_CHANGE + j])
-        out[i, OUT_COMMAND + j] = commands[i, j]
-        out[i, OUT_APPLIED + j] = applied
-        out[i, OUT_ACTUATOR + j] = torque[i, j]
-        out[i, OUT_DELIVERED + j] = torque[i, j]
-        torque_cost += (applied / limit) ** 2
-    deliver(out, i, faults, int(params[i, P_NUM_FAULTS]), t, held, locked)
-    for j in range(3):
-        out[i, OUT_FAULT + j] = out[i, OUT_DELIVERED + j] - out[i, OUT_ACTUATOR + j]
-    return torque_cost
-
-
-@jit(inline="always")
+@jit
 def measure(out, i, params, sensor_faults, x, step, time, memory, delay, starting):
     """The measurement chain of :mod:`puma_env.sensors` for arm ``i`` at ``step`` (``time``).
 
     Encoder quantization, angle faults, the rate (sensor or filtered difference), rate faults
-    into ``out[i, OUT_READING:+6]``; then the delay line, whose output plus the Gaussian noise
-    goes to the measured entries of the observation ``out[i, OUT_OBS:+6]`` (not yet clipped).
+    into ``out[OUT_READING:+6, i]``; then the delay line, whose output plus the Gaussian noise
+    goes to the measured entries of the observation ``out[OUT_OBS:+6, i]`` (not yet clipped).
     ``starting``: the reset's measurement, which fills the delay line and starts the rate
-    filter at rest.
+    filter at rest. Arms with ideal sensors read the true state instead (:func:`_commit`).
     """
-    if params[i, P_IDEAL_SENSORS] != 0.0:  # the same result as the chain below, sooner
-        for s in range(6):
-            out[i, OUT_READING + s] = x[i, s]
-            out[i, OUT_OBS + s] = x[i, s]
-        return
-    dt = params[i, P_DT]
-    beta = params[i, P_FILTER_GAIN]
-    count = int(params[i, P_NUM_SENSOR_FAULTS])
+    dt = params[P_DT, i]
+    beta = params[P_FILTER_GAIN, i]
+    count = int(params[P_NUM_SENSOR_FAULTS, i])
     for s in range(6):
         j = s % 3
         if s < 3:
-            y = quantize(x[i, j], params[i, P_RESOLUTION + j])
+            y = quantize(x[j, i], params[P_RESOLUTION + j, i])
         elif beta > 0.0:  # the rate from the angle just measured and the last one
             rate = 0.0 if starting else filtered_rate(
-                out[i, OUT_READING + j], memory[i, S_LAST + j], memory[i, S_RATE + j], beta, dt)
-            memory[i, S_RATE + j] = rate
+                out[OUT_READING + j, i], memory[S_LAST + j, i], memory[S_RATE + j, i], beta, dt)
+            memory[S_RATE + j, i] = rate
             y = rate
         else:
-            y = x[i, j + 3]
+            y = x[j + 3, i]
         stuck = False
         for f in range(count):
-            if int(sensor_faults[i, f, 1]) != s:
+            if int(sensor_faults[f, 1, i]) != s:
                 continue
-            onset = sensor_faults[i, f, 2]
-            if not fault_is_active(time, onset, sensor_faults[i, f, 3]):
+            onset = sensor_faults[f, 2, i]
+            if not fault_is_active(time, onset, sensor_faults[f, 3, i]):
                 continue
-            code = int(sensor_faults[i, f, 0])
+            code = int(sensor_faults[f, 0, i])
             if code == STUCK:
                 stuck = True
-                if memory[i, S_STUCK + s] == 0.0:
-                    memory[i, S_HELD + s] = y
-            last = y if starting else memory[i, S_LAST + s]
-            y = sensor_reading(code, y, time, onset, sensor_faults[i, f, 4],
-                               int(sensor_faults[i, f, 5]), f, step, memory[i, S_HELD + s], last)
-        memory[i, S_STUCK + s] = 1.0 if stuck else 0.0
-        out[i, OUT_READING + s] = y
-    slots = int(params[i, P_DELAY]) + 1
-    noisy = params[i, P_NOISE] > 0.0 or params[i, P_NOISE + 1] > 0.0
-    key = int(params[i, P_NOISE_KEY])
+                if memory[S_STUCK + s, i] == 0.0:
+                    memory[S_HELD + s, i] = y
+            last = y if starting else memory[S_LAST + s, i]
+            y = sensor_reading(code, y, time, onset, sensor_faults[f, 4, i],
+                               int(sensor_faults[f, 5, i]), f, step, memory[S_HELD + s, i],
+                               last)
+        memory[S_STUCK + s, i] = 1.0 if stuck else 0.0
+        out[OUT_READING + s, i] = y
+    slots = int(params[P_DELAY, i]) + 1
+    noisy = params[P_NOISE, i] > 0.0 or params[P_NOISE + 1, i] > 0.0
+    key = int(params[P_NOISE_KEY, i])
     for s in range(6):
-        memory[i, S_LAST + s] = out[i, OUT_READING + s]
+        memory[S_LAST + s, i] = out[OUT_READING + s, i]
         if starting:
             for k in range(slots):
-                delay[i, k, s] = out[i, OUT_READING + s]
+                delay[k, s, i] = out[OUT_READING + s, i]
         else:
-            delay[i, step % slots, s] = out[i, OUT_READING + s]
-        out[i, OUT_OBS + s] = delay[i, (step + 1) % slots, s]
+            delay[step % slots, s, i] = out[OUT_READING + s, i]
+        out[OUT_OBS + s, i] = delay[(step + 1) % slots, s, i]
     if noisy:  # signals 0-2 are angles, 3-5 rates
         for pair in range(3):
             z1, z2 = normal_pair(key, pair, step)
-            out[i, OUT_OBS + 2 * pair] += params[i, P_NOISE + (2 * pair) // 3] * z1
-            out[i, OUT_OBS + 2 * pair + 1] += params[i, P_NOISE + (2 * pair + 1) // 3] * z2
+            out[OUT_OBS + 2 * pair, i] += params[P_NOISE + (2 * pair) // 3, i] * z1
+            out[OUT_OBS + 2 * pair + 1, i] += params[P_NOISE + (2 * pair + 1) // 3, i] * z2
 
 
-@jit
+# --- pieces of a vectorized loop body (arm i, joint j) -----------------------------------------
+# A loop that reads or writes several rows of the batch arrays is not vectorized: the rows'
+# distances (a multiple of N) are unknown to the compiler, so it would have to check every
+# pair of them for overlap at run time, and gives up beyond a few. So a heavy loop works on a
+# tile, a local array of CHUNK columns whose rows lie at known distances: the rows it needs are
+# copied in, the loop reads and writes the tile alone, and the results are copied out.
+
+
+@jit(inline="always")
+def _drive(i, j, params, torque, commands, out):
+    """Saturation, lag and rate limit of joint ``j`` of arm ``i``; returns (u_s / u_max)^2."""
+    limit = params[P_LIMIT + j, i]
+    command = commands[j, i]
+    applied = min(max(command, -limit), limit)
+    value = actuator_output(applied, torque[j, i], params[P_LAG + j, i],
+                            params[P_MAX_CHANGE + j, i])
+    torque[j, i] = value
+    out[OUT_COMMAND + j, i] = command
+    out[OUT_APPLIED + j, i] = applied
+    out[OUT_ACTUATOR + j, i] = value
+    out[OUT_DELIVERED + j, i] = value
+    ratio = applied / limit
+    return ratio * ratio
+
+
+@jit(inline="always")
+def _load(tile, row, source, first_row, rows, start, stop):
+    """Copy rows ``first_row:+rows`` of arms ``start:stop`` of ``source`` into the tile."""
+    first = arm_index(start)
+    for k in range(rows):
+        for l in range(arm_index(0), arm_index(stop - start)):
+            tile[row + k, l] = source[first_row + k, first + l]
+
+
+@jit(inline="always")
+def _store(tile, row, target, first_row, rows, start, stop):
+    """Copy tile rows ``row:+rows`` into rows ``first_row:+rows`` of arms ``start:stop``."""
+    first = arm_index(start)
+    for k in range(rows):
+        for l in range(arm_index(0), arm_index(stop - start)):
+            target[first_row + k, first + l] = tile[row + k, l]
+
+
+@jit(inline="always")
+def _within_limits(n1, n2, n3, n4, n5, n6):
+    """Whether a state is inside :data:`DIVERGENCE_LIMITS` (False for NaN)."""
+    return ((abs(n1) <= MAX_JOINT_ANGLE) & (abs(n2) <= MAX_JOINT_ANGLE)
+            & (abs(n3) <= MAX_JOINT_ANGLE) & (abs(n4) <= MAX_JOINT_RATE)
+            & (abs(n5) <= MAX_JOINT_RATE) & (abs(n6) <= MAX_JOINT_RATE))
+
+
+# Tile rows of the integration: the state, the held torque, tau_d at the stage times, m0 at
+# them, dt; then the state at the step's end (the old one if the new one diverged) and the flag.
+_T_X, _T_U, _T_DISTURBANCE, _T_MASS, _T_DT, _T_NEW, _T_DIVERGED = 0, 6, 9, 18, 21, 22, 28
+_INTEGRATION_ROWS = 29
+
+
+@jit(inline="always")
+def _commit_tile(tile, l, n1, n2, n3, n4, n5, n6):
+    """The state integrated to n1..n6 of tile column ``l``: kept in rows ``_T_NEW`` unless
+    beyond :data:`DIVERGENCE_LIMITS` or not finite, which ends the run as diverged."""
+    kept = _within_limits(n1, n2, n3, n4, n5, n6)
+    tile[_T_NEW, l] = n1 if kept else tile[_T_X, l]
+    tile[_T_NEW + 1, l] = n2 if kept else tile[_T_X + 1, l]
+    tile[_T_NEW + 2, l] = n3 if kept else tile[_T_X + 2, l]
+    tile[_T_NEW + 3, l] = n4 if kept else tile[_T_X + 3, l]
+    tile[_T_NEW + 4, l] = n5 if kept else tile[_T_X + 4, l]
+    tile[_T_NEW + 5, l] = n6 if kept else tile[_T_X + 5, l]
+    tile[_T_DIVERGED, l] = 0.0 if kept else 1.0
+
+
+@jit(inline="always")
+def _store_state(start, stop, tile, x, steps, out):
+    """The committed state of the tile into ``x`` and the outputs (true state, the reading and
+    measured observation of ideal sensors: the true state, the same result as the chain of
+    :func:`measure`, which overwrites them for the others), the flag, the faults' torque; one
+    more step."""
+    for target, first_row in ((x, 0), (out, OUT_X), (out, OUT_READING), (out, OUT_OBS)):
+        _store(tile, _T_NEW, target, first_row, 6, start, stop)
+    _store(tile, _T_DIVERGED, out, OUT_TERMINATED, 1, start, stop)
+    for j in range(3):
+        for i in range(arm_index(start), arm_index(stop)):
+            out[OUT_FAULT + j, i] = out[OUT_DELIVERED + j, i] - out[OUT_ACTUATOR + j, i]
+    for i in range(arm_index(start), arm_index(stop)):
+        steps[i] += 1
+
+
+@jit(inline="always")
 def _clip(value, bound):
     return min(max(value, -bound), bound)
 
 
 @jit(inline="always")
-def _observe(out, i, params, x, time, bounds):
-    """Reference of eq. (48) at ``time``, the error, and the observation clipped to ``bounds``.
-
-    Returns the squared norms ||e||^2 and ||e'||^2 of the true errors for the reward.
-    """
+def _observe(i, params, x, time, out, bounds):
+    """Reference of eq. (48) at ``time``, the error, and the observation of arm ``i`` clipped
+    to ``bounds``. Returns the squared norms ||e||^2 and ||e'||^2 of the true errors."""
+    t_final = params[P_T_FINAL, i]
+    phase = cycloid_phase(t_final, time)
+    sin_phase, cos_phase = sincos(phase)
     error_cost = rate_cost = 0.0
     for j in range(3):
-        q_d, qd_d, qdd_d = cycloid(params[i, P_Q0 + j], params[i, P_TRAVEL + j],
-                                   params[i, P_T_FINAL], time)  # eq. (48)
-        error, rate_error = q_d - x[i, j], qd_d - x[i, 3 + j]
-        out[i, OUT_ERROR + j] = error
+        q_d, qd_d, qdd_d = cycloid_of_phase(params[P_Q0 + j, i], params[P_TRAVEL + j, i],
+                                            t_final, time < t_final, phase, sin_phase,
+                                            cos_phase)  # eq. (48)
+        error, rate_error = q_d - x[j, i], qd_d - x[3 + j, i]
+        out[OUT_ERROR + j, i] = error
         error_cost += error * error
         rate_cost += rate_error * rate_error
-        out[i, OUT_OBS + j] = _clip(out[i, OUT_OBS + j], bounds[j])
-        out[i, OUT_OBS + 3 + j] = _clip(out[i, OUT_OBS + 3 + j], bounds[3 + j])
-        out[i, OUT_OBS + 6 + j] = _clip(q_d, bounds[6 + j])
-        out[i, OUT_OBS + 9 + j] = _clip(qd_d, bounds[9 + j])
-        out[i, OUT_OBS + 12 + j] = _clip(qdd_d, bounds[12 + j])
+        out[OUT_OBS + j, i] = _clip(out[OUT_OBS + j, i], bounds[j])
+        out[OUT_OBS + 3 + j, i] = _clip(out[OUT_OBS + 3 + j, i], bounds[3 + j])
+        out[OUT_OBS + 6 + j, i] = _clip(q_d, bounds[6 + j])
+        out[OUT_OBS + 9 + j, i] = _clip(qd_d, bounds[9 + j])
+        out[OUT_OBS + 12 + j, i] = _clip(qdd_d, bounds[12 + j])
     return error_cost, rate_cost
 
 
-@jit(inline="always")
-def finish_step(i, params, knots, sensor_faults, x, x_new, steps, memory, delay, torque_cost,
-                out, bounds):
-    """Last part of a step of arm ``i``, from the integrated state ``x_new`` (6 values).
+# --- passes over arms start <= i < stop (at most CHUNK) ----------------------------------------
+# Tile rows of the disturbance: the times, one sinusoid's row, and the sums at the three times.
+_T_TIME, _T_STEP, _T_SINE, _T_SUMS = 0, 1, 2, 6
+_DISTURBANCE_ROWS = 15
 
-    A state beyond :data:`DIVERGENCE_LIMITS` (or not finite) ends the run as diverged and is
-    not kept; then the measurement, the observation and the reward at the new time.
+
+@jit
+def begin_rows(start, stop, params, sines, faults, steps, held, locked, torque, commands, out,
+               work):
+    """First part of a step: the torque each joint gets, and the disturbance.
+
+    Writes the torque columns, the step's start time and tau_d there (``out``), and keeps
+    tau_d at the middle and end of the step and the torque cost ||u_s / u_max||^2 of the
+    saturated command in ``work`` (rows ``W_*``).
     """
-    dt = params[i, P_DT]
-    diverged = False
-    for j in range(6):
-        if not abs(x_new[j]) <= DIVERGENCE_LIMITS[j]:
-            diverged = True  # also catches NaN and inf
-    if not diverged:
-        for j in range(6):
-            x[i, j] = x_new[j]
-    steps[i] += 1
-    time = steps[i] * dt
-    for j in range(6):
-        out[i, OUT_X + j] = x[i, j]
-    measure(out, i, params, sensor_faults, x, steps[i], time, memory, delay, False)
-    error_cost, rate_cost = _observe(out, i, params, x, time, bounds)
-    out[i, OUT_REWARD] = -(params[i, P_WEIGHTS] * error_cost
-                           + params[i, P_WEIGHTS + 1] * rate_cost
-                           + params[i, P_WEIGHTS + 2] * torque_cost)
-    out[i, OUT_TERMINATED] = 1.0 if diverged else 0.0
-    out[i, OUT_TRUNCATED] = 1.0 if (steps[i] >= params[i, P_NUM_STEPS] and not diverged) else 0.0
-    out[i, OUT_TIME] = time
-    out[i, OUT_PAYLOAD] = payload_mass(time, knots, i, int(params[i, P_NUM_KNOTS]))
+    for i in range(arm_index(start), arm_index(stop)):  # vectorized
+        out[OUT_STEP_START, i] = steps[i] * params[P_DT, i]
+        work[W_TORQUE_COST, i] = (_drive(i, 0, params, torque, commands, out)
+                                  + _drive(i, 1, params, torque, commands, out)
+                                  + _drive(i, 2, params, torque, commands, out))
+    for i in range(start, stop):
+        count = int(params[P_NUM_FAULTS, i])
+        if count > 0:
+            deliver(out, i, faults, count, out[OUT_STEP_START, i], held, locked)
+    n = stop - start
+    tile = np.zeros((_DISTURBANCE_ROWS, CHUNK))
+    _load(tile, _T_TIME, out, OUT_STEP_START, 1, start, stop)
+    _load(tile, _T_STEP, params, P_DT, 1, start, stop)
+    wide = False  # an argument beyond trig.POLYNOMIAL_RANGE: then tau_d from numpy's sine
+    for c in range(sines.shape[0]):  # padded rows have amplitude 0: they add 0
+        _load(tile, _T_SINE, sines[c], 0, 4, start, stop)
+        for l in range(arm_index(0), arm_index(n)):  # vectorized
+            t, dt = tile[_T_TIME, l], tile[_T_STEP, l]
+            joint, amplitude = tile[_T_SINE, l], tile[_T_SINE + 1, l]
+            frequency, phase = tile[_T_SINE + 2, l], tile[_T_SINE + 3, l]
+            at_start = frequency * t + phase
+            at_mid = frequency * (t + 0.5 * dt) + phase
+            at_end = frequency * (t + dt) + phase
+            wide |= ((abs(at_start) > trig.POLYNOMIAL_RANGE)
+                     | (abs(at_mid) > trig.POLYNOMIAL_RANGE)
+                     | (abs(at_end) > trig.POLYNOMIAL_RANGE))
+            v_start = amplitude * sincos(at_start)[0]
+            v_mid = amplitude * sincos(at_mid)[0]
+            v_end = amplitude * sincos(at_end)[0]
+            on1, on2, on3 = joint == 0.0, joint == 1.0, joint == 2.0
+            tile[_T_SUMS, l] += v_start if on1 else 0.0
+            tile[_T_SUMS + 1, l] += v_start if on2 else 0.0
+            tile[_T_SUMS + 2, l] += v_start if on3 else 0.0
+            tile[_T_SUMS + 3, l] += v_mid if on1 else 0.0
+            tile[_T_SUMS + 4, l] += v_mid if on2 else 0.0
+            tile[_T_SUMS + 5, l] += v_mid if on3 else 0.0
+            tile[_T_SUMS + 6, l] += v_end if on1 else 0.0
+            tile[_T_SUMS + 7, l] += v_end if on2 else 0.0
+            tile[_T_SUMS + 8, l] += v_end if on3 else 0.0
+    if wide:
+        for i in range(start, stop):
+            t, dt, count = out[OUT_STEP_START, i], params[P_DT, i], int(params[P_NUM_SINES, i])
+            for k, moment in enumerate((t, t + 0.5 * dt, t + dt)):
+                for j, value in enumerate(disturbance_torque(moment, sines, i, count)):
+                    tile[_T_SUMS + 3 * k + j, i - start] = value
+    _store(tile, _T_SUMS, out, OUT_DISTURBANCE, 3, start, stop)
+    _store(tile, _T_SUMS + 3, work, W_DISTURBANCE_MID, 6, start, stop)  # then W_DISTURBANCE_END
 
 
 @jit
-def _step_arm(i, params, knots, sines, faults, sensor_faults, x, steps, held, locked, torque,
-              memory, delay, commands, out, bounds):
-    """One control step of arm ``i`` with RK4 on the AKB model; its state updated in place."""
-    torque_cost = begin_step(i, params, sines, faults, steps, held, locked, torque, commands,
-                             out)
-    x_new = _rk4(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], out[i, OUT_DELIVERED],
-                 out[i, OUT_DELIVERED + 1], out[i, OUT_DELIVERED + 2], out[i, OUT_STEP_START],
-                 params[i, P_DT], knots, sines, i, int(params[i, P_NUM_KNOTS]),
-                 int(params[i, P_NUM_SINES]), (out[i, OUT_DISTURBANCE],
-                                               out[i, OUT_DISTURBANCE + 1],
-                                               out[i, OUT_DISTURBANCE + 2]))
-    finish_step(i, params, knots, sensor_faults, x, x_new, steps, memory, delay, torque_cost,
-                out, bounds)
+def integrate_rows(start, stop, params, knots, x, steps, out, work):
+    """The compiled integration: RK4 on the AKB model over the step, the new state kept unless
+    it diverged."""
+    n = stop - start
+    tile = np.empty((_INTEGRATION_ROWS, CHUNK))
+    for i in range(start, stop):
+        t, dt, count = out[OUT_STEP_START, i], params[P_DT, i], int(params[P_NUM_KNOTS, i])
+        tile[_T_MASS, i - start] = payload_mass(t, knots, i, count)
+        tile[_T_MASS + 1, i - start] = payload_mass(t + 0.5 * dt, knots, i, count)
+        tile[_T_MASS + 2, i - start] = payload_mass(t + dt, knots, i, count)
+    _load(tile, _T_X, x, 0, 6, start, stop)
+    _load(tile, _T_U, out, OUT_DELIVERED, 3, start, stop)
+    _load(tile, _T_DISTURBANCE, out, OUT_DISTURBANCE, 3, start, stop)
+    _load(tile, _T_DISTURBANCE + 3, work, W_DISTURBANCE_MID, 6, start, stop)
+    _load(tile, _T_DT, params, P_DT, 1, start, stop)
+    for l in range(arm_index(0), arm_index(n)):  # vectorized
+        n1, n2, n3, n4, n5, n6 = _rk4(
+            tile[_T_X, l], tile[_T_X + 1, l], tile[_T_X + 2, l], tile[_T_X + 3, l],
+            tile[_T_X + 4, l], tile[_T_X + 5, l], tile[_T_U, l], tile[_T_U + 1, l],
+            tile[_T_U + 2, l], tile[_T_DT, l],
+            (tile[_T_DISTURBANCE, l], tile[_T_DISTURBANCE + 1, l], tile[_T_DISTURBANCE + 2, l]),
+            (tile[_T_DISTURBANCE + 3, l], tile[_T_DISTURBANCE + 4, l],
+             tile[_T_DISTURBANCE + 5, l]),
+            (tile[_T_DISTURBANCE + 6, l], tile[_T_DISTURBANCE + 7, l],
+             tile[_T_DISTURBANCE + 8, l]),
+            tile[_T_MASS, l], tile[_T_MASS + 1, l], tile[_T_MASS + 2, l])
+        _commit_tile(tile, l, n1, n2, n3, n4, n5, n6)
+    _store_state(start, stop, tile, x, steps, out)
 
 
 @jit
-def _reset_arm(i, params, knots, sines, sensor_faults, x, steps, held, locked, torque, memory,
-               delay, out, bounds):
-    """Put arm ``i`` at rest at q(0), clear its memory and write its reset output row."""
-    for j in range(3):
-        x[i, j] = params[i, P_Q0 + j]
-        x[i, 3 + j] = 0.0
-        held[i, j] = 0.0
-        locked[i, j] = False
-        torque[i, j] = 0.0
-    for k in range(S_SIZE):
-        memory[i, k] = 0.0
-    steps[i] = 0
-    for k in range(OUT_SIZE):
-        out[i, k] = 0.0
-    d1, d2, d3 = disturbance_torque(0.0, sines, i, int(params[i, P_NUM_SINES]))
-    out[i, OUT_DISTURBANCE], out[i, OUT_DISTURBANCE + 1], out[i, OUT_DISTURBANCE + 2] = d1, d2, d3
-    for j in range(6):
-        out[i, OUT_X + j] = x[i, j]
-    measure(out, i, params, sensor_faults, x, 0, 0.0, memory, delay, True)
-    _observe(out, i, params, x, 0.0, bounds)
-    for j in range(3):
-        out[i, OUT_ERROR + j] = 0.0  # reported as zero at reset
-    out[i, OUT_PAYLOAD] = payload_mass(0.0, knots, i, int(params[i, P_NUM_KNOTS]))
+def commit_rows(start, stop, x, x_new, steps, out):
+    """The numpy path's end of the integration: the states ``x_new[:, i - start]`` kept as
+    :func:`integrate_rows` keeps its own."""
+    tile = np.empty((_INTEGRATION_ROWS, CHUNK))
+    _load(tile, _T_X, x, 0, 6, start, stop)
+    for i in range(start, stop):
+        l = i - start
+        _commit_tile(tile, l, x_new[0, l], x_new[1, l], x_new[2, l], x_new[3, l], x_new[4, l],
+                     x_new[5, l])
+    _store_state(start, stop, tile, x, steps, out)
+
+
+@jit
+def finish_rows(start, stop, params, knots, sensor_faults, x, steps, memory, delay, out, bounds,
+                work):
+    """Last part of a step, at the new time: the payload, the measurement, the observation,
+    the reward and the flags."""
+    for i in range(start, stop):
+        time = steps[i] * params[P_DT, i]
+        out[OUT_TIME, i] = time
+        out[OUT_PAYLOAD, i] = payload_mass(time, knots, i, int(params[P_NUM_KNOTS, i]))
+        if params[P_IDEAL_SENSORS, i] == 0.0:
+            measure(out, i, params, sensor_faults, x, steps[i], time, memory, delay, False)
+    for i in range(arm_index(start), arm_index(stop)):  # vectorized
+        error_cost, rate_cost = _observe(i, params, x, out[OUT_TIME, i], out, bounds)
+        out[OUT_REWARD, i] = -(params[P_WEIGHTS, i] * error_cost
+                               + params[P_WEIGHTS + 1, i] * rate_cost
+                               + params[P_WEIGHTS + 2, i] * work[W_TORQUE_COST, i])
+        out[OUT_TRUNCATED, i] = 1.0 if ((steps[i] >= params[P_NUM_STEPS, i])
+                                        & (out[OUT_TERMINATED, i] == 0.0)) else 0.0
 
 
 @jit(nogil=True)
 def step_rows(start, stop, params, knots, sines, faults, sensor_faults, x, steps, held, locked,
-              torque, memory, delay, commands, active, out, bounds):
-    """Step the arms ``start <= i < stop`` whose ``active`` flag is set.
+              torque, memory, delay, commands, active, out, bounds, work):
+    """Step the arms ``start <= i < stop`` whose ``active`` flag is set, chunk by chunk of
+    consecutive active arms.
 
     Compiled without the GIL, so threads can step disjoint ranges of arms at once
     (:meth:`puma_env.batch.ArmBatch.step`).
     """
-    for i in range(start, stop):
-        if active[i]:
-            _step_arm(i, params, knots, sines, faults, sensor_faults, x, steps, held, locked,
-                      torque, memory, delay, commands, out, bounds)
+    i = start
+    while i < stop:
+        if not active[i]:
+            i += 1
+            continue
+        end = i + 1
+        while end < stop and end - i < CHUNK and active[end]:
+            end += 1
+        begin_rows(i, end, params, sines, faults, steps, held, locked, torque, commands, out,
+                   work)
+        integrate_rows(i, end, params, knots, x, steps, out, work)
+        finish_rows(i, end, params, knots, sensor_faults, x, steps, memory, delay, out, bounds,
+                    work)
+        i = end
 
 
 @jit
 def reset_rows(params, knots, sines, sensor_faults, x, steps, held, locked, torque, memory, delay,
                mask, out, bounds):
-    """Reset the arms whose ``mask`` flag is set and write their reset output rows."""
-    for i in range(params.shape[0]):
-        if mask[i]:
-            _reset_arm(i, params, knots, sines, sensor_faults, x, steps, held, locked, torque,
-                       memory, delay, out, bounds)
+    """Put the arms whose ``mask`` flag is set at rest at q(0), clear their memory and write
+    their reset output columns."""
+    for i in range(params.shape[1]):
+        if not mask[i]:
+            continue
+        for j in range(3):
+            x[j, i] = params[P_Q0 + j, i]
+            x[3 + j, i] = 0.0
+            held[j, i] = 0.0
+            locked[j, i] = False
+            torque[j, i] = 0.0
+        for k in range(S_SIZE):
+            memory[k, i] = 0.0
+        steps[i] = 0
+        for k in range(OUT_SIZE):
+            out[k, i] = 0.0
+        for j, value in enumerate(disturbance_torque(0.0, sines, i, int(params[P_NUM_SINES, i]))):
+            out[OUT_DISTURBANCE + j, i] = value
+        for k in range(6):
+            out[OUT_X + k, i] = x[k, i]
+        if params[P_IDEAL_SENSORS, i] != 0.0:
+            for k in range(6):
+                out[OUT_READING + k, i] = x[k, i]
+                out[OUT_OBS + k, i] = x[k, i]
+        else:
+            measure(out, i, params, sensor_faults, x, 0, 0.0, memory, delay, True)
+        _observe(i, params, x, 0.0, out, bounds)
+        for j in range(3):
+            out[OUT_ERROR + j, i] = 0.0  # reported as zero at reset
+        out[OUT_PAYLOAD, i] = payload_mass(0.0, knots, i, int(params[P_NUM_KNOTS, i]))

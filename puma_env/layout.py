@@ -1,9 +1,12 @@
 """The array layouts the step kernels and :class:`puma_env.batch.ArmBatch` share.
 
-Per arm, the kernels read a float parameter row (``P_*``), fault table rows of
-:data:`FAULT_SIZE` numbers, a sensor memory row (``S_*``), and write one output row
-(``OUT_*``), from which the envs' observation, reward, flags and info (:data:`INFO_COLUMNS`)
-are read. Indices are constants, so numba folds them into the compiled step.
+Structure of arrays: every array has the arms on its last axis, so the constants below index
+its first axis (``params[P_DT, i]``, ``out[OUT_REWARD, i]``) and one quantity of all arms is a
+contiguous row. Per arm, the kernels read float parameters (``P_*``), fault tables of
+:data:`FAULT_SIZE` fields, the sensor memory (``S_*``), keep a step's intermediate values in a
+work array (``W_*``), and write the output (``OUT_*``), from which the envs' observation,
+reward, flags and info (:data:`INFO_COLUMNS`) are read. Indices are constants, so numba folds
+them into the compiled step.
 """
 
 from __future__ import annotations
@@ -15,9 +18,10 @@ __all__ = ["FAULT_SIZE", "INFO_COLUMNS", "OUT_ACTUATOR", "OUT_APPLIED", "OUT_COM
            "P_IDEAL_SENSORS", "P_LAG", "P_LIMIT", "P_MAX_CHANGE", "P_NOISE", "P_NOISE_KEY",
            "P_NUM_FAULTS", "P_NUM_KNOTS", "P_NUM_SENSOR_FAULTS", "P_NUM_SINES", "P_NUM_STEPS",
            "P_Q0", "P_RESOLUTION", "P_SIZE", "P_TRAVEL", "P_T_FINAL", "P_WEIGHTS", "S_HELD",
-           "S_LAST", "S_RATE", "S_SIZE", "S_STUCK"]
+           "S_LAST", "S_RATE", "S_SIZE", "S_STUCK", "W_DISTURBANCE_END", "W_DISTURBANCE_MID",
+           "W_SIZE", "W_TORQUE_COST"]
 
-# Parameter row of one arm (float64).
+# Parameters of one arm (float64).
 P_DT = 0  # control step (s)
 P_NUM_STEPS = 1  # episode length (steps)
 P_LIMIT = 2  # 2..4: torque limit per joint (N m)
@@ -39,7 +43,7 @@ P_NOISE_KEY = 32  # key of this episode's noise draws
 P_IDEAL_SENSORS = 33  # 1.0 if the sensors give the true state (no option on): the short path
 P_SIZE = 34
 
-# Fault table rows (actuator and sensor): six numbers, see table_row() of each fault class.
+# Fault tables (actuator and sensor): six numbers a fault, see table_row() of each fault class.
 FAULT_SIZE = 6
 
 # Sensor memory of one arm: the last reading (q, q'), the values stuck sensors froze, which
@@ -50,7 +54,13 @@ S_STUCK = 12  # 12..17 (1.0 if stuck)
 S_RATE = 18  # 18..20
 S_SIZE = 21
 
-# Output row of one arm after a step (float64). Torques describe the step just taken; state,
+# Work of one arm within a step: what one pass of the step hands to the next.
+W_TORQUE_COST = 0  # ||u_s / u_max||^2 of the saturated command, for the reward
+W_DISTURBANCE_MID = 1  # 1..3: tau_d at t + dt/2 (N m)
+W_DISTURBANCE_END = 4  # 4..6: tau_d at t + dt (N m)
+W_SIZE = 7
+
+# Output of one arm after a step (float64). Torques describe the step just taken; state,
 # reference, error, payload and measurement are at the new time.
 OUT_OBS = 0  # 0..14: observation (measured q, q', then the reference; clipped to the bounds)
 OUT_REWARD = 15

@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike
 
 from puma_env.typing import FloatArray
 
-__all__ = ["CycloidalReference", "cycloid"]
+__all__ = ["CycloidalReference", "cycloid", "cycloid_of_phase", "cycloid_phase"]
 
 
 def cycloid(start, travel, t_final, t):
@@ -34,13 +34,25 @@ def cycloid(start, travel, t_final, t):
     q_d, qd_d, qdd_d
         rad, rad/s, rad/s^2; held at (q_d(t_f), 0, 0) for t >= t_f.
     """
-    phase = 2.0 * np.pi * np.minimum(np.maximum(t, 0.0), t_final) / t_final
-    moving = t < t_final
+    phase = cycloid_phase(t_final, t)
+    return cycloid_of_phase(start, travel, t_final, t < t_final, phase, np.sin(phase),
+                            np.cos(phase))
+
+
+def cycloid_phase(t_final, t):
+    """The angle ``2 pi t / t_f`` of eq. (48), held at 0 before the start and 2 pi after t_f."""
+    return 2.0 * np.pi * np.minimum(np.maximum(t, 0.0), t_final) / t_final
+
+
+def cycloid_of_phase(start, travel, t_final, moving, phase, sin_phase, cos_phase):
+    """:func:`cycloid` given the :func:`cycloid_phase`, its sine and cosine, and whether the
+    motion is still on (``t < t_f``): the compiled step computes the sines itself, once for
+    the three joints."""
     # numerators before dividing by t_f: at t = 0 they are exactly zero, so the rates stay
     # finite for any t_f > 0 (travel / t_f**2 of a tiny t_f is inf, and inf * 0 is NaN)
-    return (start + travel / (2.0 * np.pi) * (phase - np.sin(phase)),  # eq. (48)
-            moving * (travel * (1.0 - np.cos(phase)) / t_final),
-            moving * (travel * 2.0 * np.pi * np.sin(phase) / t_final / t_final))
+    return (start + travel / (2.0 * np.pi) * (phase - sin_phase),  # eq. (48)
+            moving * (travel * (1.0 - cos_phase) / t_final),
+            moving * (travel * 2.0 * np.pi * sin_phase / t_final / t_final))
 
 
 @dataclass(frozen=True)

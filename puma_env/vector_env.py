@@ -193,9 +193,9 @@ class PumaFaultyVectorEnv(VectorEnv):
         arms = self._arms
         arms.load(0, first)
         arms.copy_arm(0)
-        out = np.zeros((n, layout.OUT_SIZE))
+        out = np.zeros((layout.OUT_SIZE, n))
         arms.reset(np.ones(n, dtype=bool), out)
-        self._obs = out[:, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
+        self._obs = _observations(out)
         self._last_out = out
 
     # --- scenarios --------------------------------------------------------------------------
@@ -232,7 +232,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         rngs = [rng for rng, _ in seeded]
         states = [rng.bit_generator.state for rng in rngs]
         tables = {name: getattr(arms, name) for name in arms.TABLES}
-        saved_rows = {name: table[indices].copy() for name, table in tables.items()}
+        saved_rows = {name: table[..., indices].copy() for name, table in tables.items()}
         try:
             drawn = []
             for i, rng in zip(indices, rngs):
@@ -246,7 +246,7 @@ class PumaFaultyVectorEnv(VectorEnv):
             for rng, state in zip(rngs, states):
                 rng.bit_generator.state = state
             for name, table in tables.items():  # load may have grown (replaced) a table
-                table[indices] = saved_rows[name]
+                table[..., indices] = saved_rows[name]
                 setattr(arms, name, table)
             raise
         for i, (rng, seed), scenario in zip(indices, seeded, drawn):
@@ -285,7 +285,7 @@ class PumaFaultyVectorEnv(VectorEnv):
         if "scenario" in options:
             chosen = self._per_env(options["scenario"])
             self._sources = [new if m else old for new, old, m in zip(chosen, sources, mask)]
-        out = np.zeros((n, layout.OUT_SIZE))
+        out = np.zeros((layout.OUT_SIZE, n))
         indices = np.flatnonzero(mask)
         try:
             self._begin(indices, [seeds[i] for i in indices], out, mask)
@@ -294,8 +294,8 @@ class PumaFaultyVectorEnv(VectorEnv):
             raise
         self._ended[mask] = False
         self._obs = self._obs.copy()  # the caller may hold the last one
-        self._obs[mask] = out[mask, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE]
-        self._last_out = np.where(mask[:, None], out, self._last_out)
+        self._obs[mask] = _observations(out)[mask]
+        self._last_out = np.where(mask, out, self._last_out)
         return self._obs, self._info(out, mask)
 
     def step(self, actions: Any) -> tuple[FloatArray, FloatArray, NDArray[np.bool_],
@@ -308,7 +308,6 @@ class PumaFaultyVectorEnv(VectorEnv):
         if commands.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3) (joint torques in N m), got "
                              f"{commands.shape}")
-        commands = np.ascontiguousarray(commands)
         resetting = self._ended if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
         frozen = self._ended if self.autoreset_mode == AutoresetMode.DISABLED else None
         active = ~self._ended if self.autoreset_mode != AutoresetMode.SAME_STEP else np.ones(
@@ -318,16 +317,16 @@ class PumaFaultyVectorEnv(VectorEnv):
             if bad.size:
                 raise ValueError(f"actions must be finite; envs {bad.tolist()} got NaN or inf "
                                  "torques")
-        out = np.empty((n, layout.OUT_SIZE))
-        self._arms.step(commands, out, active, threads=self.threads)
+        out = np.empty((layout.OUT_SIZE, n))
+        self._arms.step(np.ascontiguousarray(commands.T), out, active, threads=self.threads)
         if frozen is not None and frozen.any():  # ended arms stay as they ended
-            out[frozen] = self._last_out[frozen]
-            out[frozen, layout.OUT_REWARD] = 0.0
+            out[:, frozen] = self._last_out[:, frozen]
+            out[layout.OUT_REWARD, frozen] = 0.0
         if resetting is not None and resetting.any():
             indices = np.flatnonzero(resetting)
             self._begin(indices, [None] * len(indices), out, resetting)
-        terminated = out[:, layout.OUT_TERMINATED] != 0.0
-        truncated = out[:, layout.OUT_TRUNCATED] != 0.0
+        terminated = out[layout.OUT_TERMINATED] != 0.0
+        truncated = out[layout.OUT_TRUNCATED] != 0.0
         if self.max_episode_steps is not None:
             capped = self._arms.steps >= self.max_episode_steps
             if (self.max_episode_steps == REGISTERED_EPISODE_STEPS and capped.any()
@@ -335,7 +334,7 @@ class PumaFaultyVectorEnv(VectorEnv):
                 warn_registered_cut("The vector env's max_episode_steps ended an arm's episode")
             truncated |= capped
         ended = terminated | truncated
-        rewards = out[:, layout.OUT_REWARD].copy()
+        rewards = out[layout.OUT_REWARD].copy()
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             info = self._reset_same_step(out, ended, terminated) if ended.any() else self._info(
                 out, np.ones(n, dtype=bool))
@@ -343,17 +342,17 @@ class PumaFaultyVectorEnv(VectorEnv):
         else:
             info = self._info(out, np.ones(n, dtype=bool))
             self._ended = ended
-        self._obs = out[:, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
+        self._obs = _observations(out)
         self._last_out = out
         return self._obs, rewards, terminated, truncated, info
 
     def _reset_same_step(self, out: FloatArray, ended: NDArray[np.bool_],
                          terminated: NDArray[np.bool_]) -> dict[str, Any]:
         """SAME_STEP: keep the ended arms' last obs and info, then reset them in ``out``."""
-        last = np.where(ended[:, None], out, 0.0)
+        last = np.where(ended, out, 0.0)
         final_obs = np.full(self.num_envs, None, dtype=object)
         for i in np.flatnonzero(ended):
-            final_obs[i] = out[i, layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].copy()
+            final_obs[i] = out[layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE, i].copy()
         indices = np.flatnonzero(ended)
         final_labels = self._labels(last)  # of the ended episodes' scenarios, before the reset
         self._begin(indices, [None] * len(indices), out, ended)
@@ -367,13 +366,13 @@ class PumaFaultyVectorEnv(VectorEnv):
     def _info(self, out: FloatArray, mask: NDArray[np.bool_],
               diverged: NDArray[np.bool_] | None = None,
               labels: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The info dict of arrays, each key with its mask ``_key``, from the output rows; the
+        """The info dict of arrays, each key with its mask ``_key``, from the outputs; the
         fault labels from the arms' current tables unless ``labels`` are given, none (zero)
         outside ``mask`` as the other entries there."""
         info: dict[str, Any] = {}
         for key, col in layout.INFO_COLUMNS.items():
-            info[key], info["_" + key] = out[:, col], mask
-        info["diverged"] = (out[:, layout.OUT_TERMINATED] != 0.0) if diverged is None else diverged
+            info[key], info["_" + key] = out[col].T, mask
+        info["diverged"] = (out[layout.OUT_TERMINATED] != 0.0) if diverged is None else diverged
         info["_diverged"] = mask
         for key, value in (self._labels(out) if labels is None else labels).items():
             info[key] = np.where(mask[:, None], value, 0).astype(value.dtype)
@@ -383,9 +382,10 @@ class PumaFaultyVectorEnv(VectorEnv):
     def _labels(self, out: FloatArray) -> dict[str, Any]:
         """The fault labels of :mod:`puma_env.fault_labels` of every arm at the times of ``out``."""
         arms = self._arms
-        return table_labels(arms.faults, arms.params[:, layout.P_NUM_FAULTS], arms.sensor_faults,
-                            arms.params[:, layout.P_NUM_SENSOR_FAULTS],
-                            out[:, layout.OUT_STEP_START], out[:, layout.OUT_TIME])
+        return table_labels(arms.faults.transpose(2, 0, 1), arms.params[layout.P_NUM_FAULTS],
+                            arms.sensor_faults.transpose(2, 0, 1),
+                            arms.params[layout.P_NUM_SENSOR_FAULTS], out[layout.OUT_STEP_START],
+                            out[layout.OUT_TIME])
 
     def _checked_mask(self, mask: Any) -> NDArray[np.bool_]:
         """A copy of ``options["reset_mask"]``, refused with SyncVectorEnv's exception types."""
@@ -460,7 +460,7 @@ class PumaFaultyVectorEnv(VectorEnv):
     @property
     def time(self) -> FloatArray:
         """Simulated time of each arm's episode (s)."""
-        return self._arms.steps * self._arms.params[:, layout.P_DT]
+        return self._arms.steps * self._arms.params[layout.P_DT]
 
     def __repr__(self) -> str:
         return f"PumaFaultyVectorEnv(num_envs={self.num_envs})"
@@ -496,7 +496,7 @@ class ArmView:
     @property
     def time(self) -> float:
         arms = self._envs._arms
-        return float(arms.steps[self._index] * arms.params[self._index, layout.P_DT])
+        return float(arms.steps[self._index] * arms.params[layout.P_DT, self._index])
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -542,7 +542,7 @@ class ArmView:
 
         if envs._renderer is None:  # one figure draws every arm
             envs._renderer = ArmRenderer(envs._model)
-        q = envs._arms.x[self._index, :3]
+        q = envs._arms.x[:3, self._index].copy()
         path = envs._wrist_paths[self._index]
         path.append(envs._model.wrist_position(q))
         return envs._renderer.draw(q, np.asarray(path), self.time)
@@ -560,6 +560,11 @@ class ArmView:
 
     def __repr__(self) -> str:
         return f"ArmView({self._envs!r}, index={self._index})"
+
+
+def _observations(out: FloatArray) -> FloatArray:
+    """The observations (N, 15) of the outputs ``out`` (OUT_SIZE, N), a fresh array."""
+    return np.ascontiguousarray(out[layout.OUT_OBS:layout.OUT_OBS + OBS_SIZE].T)
 
 
 def arm_info(info: Mapping[str, Any], i: int) -> dict[str, Any]:

@@ -86,7 +86,7 @@ def test_compiled_dynamics_match_the_numpy_kernel():
 def _tables(scenario):
     arms = batch.ArmBatch(1, np.ones(15), (1.0, 1.0, 1.0))
     arms.load(0, scenario)
-    p = arms.params[0]
+    p = arms.params[:, 0]
     return arms.knots, arms.sines, int(p[layout.P_NUM_KNOTS]), int(p[layout.P_NUM_SINES])
 
 

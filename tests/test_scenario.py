@@ -60,14 +60,14 @@ class Actuators:
         self.arms = batch.ArmBatch(1, np.ones(15), (0.0, 0.0, 0.0))
         self.arms.load(0, Scenario(faults=tuple(faults), duration=10.0))
         self.count = len(faults)
-        self.out = np.zeros((1, layout.OUT_SIZE))
+        self.out = np.zeros((layout.OUT_SIZE, 1))
 
     def __call__(self, t, u):
         delivered = slice(layout.OUT_DELIVERED, layout.OUT_DELIVERED + 3)
-        self.out[0, delivered] = u
+        self.out[delivered, 0] = u
         kernels.deliver(self.out, 0, self.arms.faults, self.count, t, self.arms.held,
                         self.arms.locked)
-        return self.out[0, delivered].copy()
+        return self.out[delivered, 0].copy()
 
 
 def test_bias_fault_is_additive_from_onset_to_end():
