@@ -138,7 +138,7 @@ class ArmBatch:
         """Reset the masked arms to rest at q(0); their output rows get the reset values."""
         reset_rows(self.params, self.knots, self.sines, self.sensor_faults, self.x, self.steps,
                    self.held, self.locked, self.torque, self.memory, self.delay, mask, out,
-                   self.bounds)
+                   self.bounds, self.work)
 
     def step(self, commands: FloatArray, out: FloatArray, active: BoolArray | None = None,
              threads: int = 1) -> None:

@@ -100,9 +100,10 @@ def compile_functions(module: types.ModuleType, names: tuple[str, ...],
     """The functions ``names`` of ``module``, compiled, each calling the compiled others.
 
     Each function is re-bound to a copy of the module's namespace in which its callees among
-    ``names`` are the compiled versions, then jitted with ``options`` (``inline="always"``:
-    numba inlines them into their callers, so a loop over arms that calls them can be
-    vectorized; LLVM would not inline the larger ones): the formulas stay in ``module`` alone,
+    ``names`` are the compiled versions, then jitted with ``options`` (``forceinline=True``:
+    LLVM inlines them into their callers, so a loop over arms that calls them can be
+    vectorized; by its own measure it would not inline the larger ones): the formulas stay in
+    ``module`` alone,
     and the module's own functions stay plain numpy code. Without numba, the functions
     themselves.
     """

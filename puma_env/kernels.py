@@ -56,13 +56,14 @@ from puma_env.sensors import STUCK
 
 __all__ = ["CHUNK", "DIVERGENCE_LIMITS", "akb_acceleration", "akb_inverse_dynamics",
            "begin_rows", "commit_rows", "cycloid", "deliver", "disturbance_torque",
-           "finish_rows", "integrate_rows", "payload_mass", "reset_rows", "rk4_arm",
+           "finish_rows", "integrate_rows", "observe_rows", "payload_mass", "reset_rows",
+           "rk4_arm",
            "sincos", "step_rows"]
 
 _DYNAMICS = compile_functions(dynamics, (
     "_akb_mass", "_akb_velocity_coefficients", "_akb_velocity_torque", "_akb_gravity",
     "_akb_rigid", "_wrist_terms", "_wrist_jacobian", "_wrist_jacobian_dot", "_solve_symmetric3",
-    "akb_acceleration_of_angles", "akb_acceleration", "akb_inverse_dynamics"), inline="always")
+    "akb_acceleration_of_angles", "akb_acceleration", "akb_inverse_dynamics"), forceinline=True)
 #: ``akb_acceleration(q1, q2, q3, qd1, qd2, qd3, tau1, tau2, tau3, m0) -> (qdd1, qdd2, qdd3)``.
 akb_acceleration = _DYNAMICS["akb_acceleration"]
 akb_acceleration_of_angles = _DYNAMICS["akb_acceleration_of_angles"]
@@ -70,17 +71,17 @@ akb_acceleration_of_angles = _DYNAMICS["akb_acceleration_of_angles"]
 #: the nominal computed-torque step of the model-based controllers.
 akb_inverse_dynamics = _DYNAMICS["akb_inverse_dynamics"]
 _REFERENCE = compile_functions(reference, ("cycloid_phase", "cycloid_of_phase", "cycloid"),
-                               inline="always")
+                               forceinline=True)
 #: ``reference.cycloid``, eq. (48).
 cycloid = _REFERENCE["cycloid"]
 cycloid_phase, cycloid_of_phase = _REFERENCE["cycloid_phase"], _REFERENCE["cycloid_of_phase"]
-_TRIG = compile_functions(trig, ("sincos", "sine"), inline="always")
+_TRIG = compile_functions(trig, ("sincos", "sine"), forceinline=True)
 #: ``trig.sincos``: ``(sin x, cos x)`` in arithmetic, for vectorized loops.
 sincos = _TRIG["sincos"]
 sine = _TRIG["sine"]
 fault_is_active = jit(fault_models.fault_is_active)
 faulty_torque = jit(fault_models.faulty_torque)  # eq. (5) and its kin
-actuator_output = jit(actuator_models.actuator_output, inline="always")
+actuator_output = jit(actuator_models.actuator_output, forceinline=True)
 _SENSORS = compile_functions(sensor_models, ("quantize", "uniform_draw", "normal_pair",
                                              "sensor_reading", "filtered_rate"))
 quantize, normal_pair, sensor_reading, filtered_rate = (_SENSORS[name] for name in (
@@ -360,28 +361,65 @@ def _clip(value, bound):
     return min(max(value, -bound), bound)
 
 
+# Tile rows of the observation: the true state, the measured one, the time, the step count,
+# t_f and the other parameters of eq. (48) and of the reward, the torque cost, the flag; then
+# the observation, the error, the reward and the truncation flag.
+_O_X, _O_MEASURED, _O_TIME, _O_STEPS, _O_NUM_STEPS, _O_COST, _O_DIVERGED = 0, 6, 12, 13, 14, 15, 16
+_O_PARAMS = 17  # params rows P_Q0..P_WEIGHTS + 2, in their order
+_O_OBS, _O_ERROR, _O_REWARD, _O_TRUNCATED = 27, 42, 45, 46
+_OBSERVATION_ROWS = 47
+
+
 @jit(inline="always")
-def _observe(i, params, x, time, out, bounds):
-    """Reference of eq. (48) at ``time``, the error, and the observation of arm ``i`` clipped
-    to ``bounds``. Returns the squared norms ||e||^2 and ||e'||^2 of the true errors."""
-    t_final = params[P_T_FINAL, i]
-    phase = cycloid_phase(t_final, time)
-    sin_phase, cos_phase = sincos(phase)
-    error_cost = rate_cost = 0.0
-    for j in range(3):
-        q_d, qd_d, qdd_d = cycloid_of_phase(params[P_Q0 + j, i], params[P_TRAVEL + j, i],
-                                            t_final, time < t_final, phase, sin_phase,
-                                            cos_phase)  # eq. (48)
-        error, rate_error = q_d - x[j, i], qd_d - x[3 + j, i]
-        out[OUT_ERROR + j, i] = error
-        error_cost += error * error
-        rate_cost += rate_error * rate_error
-        out[OUT_OBS + j, i] = _clip(out[OUT_OBS + j, i], bounds[j])
-        out[OUT_OBS + 3 + j, i] = _clip(out[OUT_OBS + 3 + j, i], bounds[3 + j])
-        out[OUT_OBS + 6 + j, i] = _clip(q_d, bounds[6 + j])
-        out[OUT_OBS + 9 + j, i] = _clip(qd_d, bounds[9 + j])
-        out[OUT_OBS + 12 + j, i] = _clip(qdd_d, bounds[12 + j])
-    return error_cost, rate_cost
+def _reference_joint(tile, l, j, bounds, phase, sin_phase, cos_phase):
+    """Eq. (48) for joint ``j`` of tile column ``l``: its reference into the observation, its
+    error; returns the squared errors of angle and rate."""
+    t_final = tile[_O_PARAMS + P_T_FINAL - P_Q0, l]
+    q_d, qd_d, qdd_d = cycloid_of_phase(tile[_O_PARAMS + j, l], tile[_O_PARAMS + 3 + j, l],
+                                        t_final, tile[_O_TIME, l] < t_final, phase, sin_phase,
+                                        cos_phase)  # eq. (48)
+    error, rate_error = q_d - tile[_O_X + j, l], qd_d - tile[_O_X + 3 + j, l]
+    tile[_O_ERROR + j, l] = error
+    tile[_O_OBS + j, l] = _clip(tile[_O_MEASURED + j, l], bounds[j])
+    tile[_O_OBS + 3 + j, l] = _clip(tile[_O_MEASURED + 3 + j, l], bounds[3 + j])
+    tile[_O_OBS + 6 + j, l] = _clip(q_d, bounds[6 + j])
+    tile[_O_OBS + 9 + j, l] = _clip(qd_d, bounds[9 + j])
+    tile[_O_OBS + 12 + j, l] = _clip(qdd_d, bounds[12 + j])
+    return error * error, rate_error * rate_error
+
+
+@jit
+def observe_rows(start, stop, params, x, steps, out, bounds, work):
+    """The reference of eq. (48) at ``out[OUT_TIME]``, the error, the observation clipped to
+    ``bounds`` (its measured entries from ``out[OUT_OBS:+6]``), the reward and the truncation
+    flag of arms ``start:stop``."""
+    n = stop - start
+    tile = np.empty((_OBSERVATION_ROWS, CHUNK))
+    _load(tile, _O_X, x, 0, 6, start, stop)
+    _load(tile, _O_MEASURED, out, OUT_OBS, 6, start, stop)
+    _load(tile, _O_TIME, out, OUT_TIME, 1, start, stop)
+    _load(tile, _O_NUM_STEPS, params, P_NUM_STEPS, 1, start, stop)
+    _load(tile, _O_COST, work, W_TORQUE_COST, 1, start, stop)
+    _load(tile, _O_DIVERGED, out, OUT_TERMINATED, 1, start, stop)
+    _load(tile, _O_PARAMS, params, P_Q0, P_WEIGHTS + 3 - P_Q0, start, stop)
+    for i in range(start, stop):
+        tile[_O_STEPS, i - start] = steps[i]
+    for l in range(arm_index(0), arm_index(n)):  # vectorized
+        phase = cycloid_phase(tile[_O_PARAMS + P_T_FINAL - P_Q0, l], tile[_O_TIME, l])
+        sin_phase, cos_phase = sincos(phase)
+        e1, r1 = _reference_joint(tile, l, 0, bounds, phase, sin_phase, cos_phase)
+        e2, r2 = _reference_joint(tile, l, 1, bounds, phase, sin_phase, cos_phase)
+        e3, r3 = _reference_joint(tile, l, 2, bounds, phase, sin_phase, cos_phase)
+        weights = _O_PARAMS + P_WEIGHTS - P_Q0
+        tile[_O_REWARD, l] = -(tile[weights, l] * (e1 + e2 + e3)
+                               + tile[weights + 1, l] * (r1 + r2 + r3)
+                               + tile[weights + 2, l] * tile[_O_COST, l])
+        tile[_O_TRUNCATED, l] = 1.0 if ((tile[_O_STEPS, l] >= tile[_O_NUM_STEPS, l])
+                                        & (tile[_O_DIVERGED, l] == 0.0)) else 0.0
+    _store(tile, _O_OBS, out, OUT_OBS, 15, start, stop)
+    _store(tile, _O_ERROR, out, OUT_ERROR, 3, start, stop)
+    _store(tile, _O_REWARD, out, OUT_REWARD, 1, start, stop)
+    _store(tile, _O_TRUNCATED, out, OUT_TRUNCATED, 1, start, stop)
 
 
 # --- passes over arms start <= i < stop (at most CHUNK) ----------------------------------------
@@ -503,13 +541,7 @@ def finish_rows(start, stop, params, knots, sensor_faults, x, steps, memory, del
         out[OUT_PAYLOAD, i] = payload_mass(time, knots, i, int(params[P_NUM_KNOTS, i]))
         if params[P_IDEAL_SENSORS, i] == 0.0:
             measure(out, i, params, sensor_faults, x, steps[i], time, memory, delay, False)
-    for i in range(arm_index(start), arm_index(stop)):  # vectorized
-        error_cost, rate_cost = _observe(i, params, x, out[OUT_TIME, i], out, bounds)
-        out[OUT_REWARD, i] = -(params[P_WEIGHTS, i] * error_cost
-                               + params[P_WEIGHTS + 1, i] * rate_cost
-                               + params[P_WEIGHTS + 2, i] * work[W_TORQUE_COST, i])
-        out[OUT_TRUNCATED, i] = 1.0 if ((steps[i] >= params[P_NUM_STEPS, i])
-                                        & (out[OUT_TERMINATED, i] == 0.0)) else 0.0
+    observe_rows(start, stop, params, x, steps, out, bounds, work)
 
 
 @jit(nogil=True)
@@ -539,7 +571,7 @@ def step_rows(start, stop, params, knots, sines, faults, sensor_faults, x, steps
 
 @jit
 def reset_rows(params, knots, sines, sensor_faults, x, steps, held, locked, torque, memory, delay,
-               mask, out, bounds):
+               mask, out, bounds, work):
     """Put the arms whose ``mask`` flag is set at rest at q(0), clear their memory and write
     their reset output columns."""
     for i in range(params.shape[1]):
@@ -566,7 +598,8 @@ def reset_rows(params, knots, sines, sensor_faults, x, steps, held, locked, torq
                 out[OUT_OBS + k, i] = x[k, i]
         else:
             measure(out, i, params, sensor_faults, x, 0, 0.0, memory, delay, True)
-        _observe(i, params, x, 0.0, out, bounds)
+        observe_rows(i, i + 1, params, x, steps, out, bounds, work)
         for j in range(3):
             out[OUT_ERROR + j, i] = 0.0  # reported as zero at reset
+        out[OUT_REWARD, i] = 0.0
         out[OUT_PAYLOAD, i] = payload_mass(0.0, knots, i, int(params[P_NUM_KNOTS, i]))
