@@ -55,7 +55,9 @@ def test_trajectory_alignment_state_and_step_samples():
     active = tr.time[:-1] >= ONSET - 1e-9
     np.testing.assert_allclose(tr.fault_torque[active, 0], 150.0)
     np.testing.assert_array_equal(tr.fault_torque[~active], 0.0)
-    np.testing.assert_array_equal(tr.disturbance, SHORT.disturbance.torque(tr.time[:-1]))
+    # the step's sines are polynomials within one ulp of numpy's (tests/test_trig.py)
+    np.testing.assert_allclose(tr.disturbance, SHORT.disturbance.torque(tr.time[:-1]),
+                               rtol=1e-15, atol=1e-13)
     q_ref, qd_ref, _ = SHORT.reference(tr.time)
     np.testing.assert_allclose(tr.q_ref, q_ref, rtol=0, atol=1e-15)
     np.testing.assert_allclose(tr.qd_ref, qd_ref, rtol=0, atol=1e-15)
