@@ -20,7 +20,7 @@ from puma_env.layout import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY,
                              P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
                              P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
                              P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
-                             P_TRAVEL, P_WEIGHTS, S_SIZE, W_SIZE)
+                             P_TRAVEL, P_WEIGHTS, S_SIZE, SINE_SIZE, W_SIZE)
 from puma_env.scenario import Scenario
 from puma_env.sensors import SENSOR_FAULT_KINDS
 from puma_env.typing import BoolArray, FloatArray
@@ -56,7 +56,7 @@ class ArmBatch:
     memory : ndarray, shape (21, N)
         Sensor memory (layout ``S_*``); ``delay`` the delay line of readings, (D + 1, 6, N).
     params : ndarray, shape (34, N)
-        Parameters (layout ``P_*``); ``knots`` (K, 2, N), ``sines`` (C, 4, N), ``faults`` and
+        Parameters (layout ``P_*``); ``knots`` (K, 2, N), ``sines`` (C, 8, N), ``faults`` and
         ``sensor_faults`` (F, 6, N) the scenario tables, padded with zeros.
     """
 
@@ -70,7 +70,7 @@ class ArmBatch:
         self.reward_weights = tuple(float(w) for w in reward_weights)
         self.params = np.zeros((P_SIZE, n))
         self.knots = np.zeros((1, 2, n))
-        self.sines = np.zeros((1, 4, n))
+        self.sines = np.zeros((1, SINE_SIZE, n))
         self.faults = np.zeros((1, FAULT_SIZE, n))
         self.sensor_faults = np.zeros((1, FAULT_SIZE, n))
         self.x = np.zeros((6, n))
@@ -100,8 +100,12 @@ class ArmBatch:
         self.sensor_faults = _fit(self.sensor_faults, len(sensor_faults))
         self.delay = _fit(self.delay, delay + 1)
         for table, rows in ((self.knots, np.column_stack([times, masses])),
-                            (self.sines, np.column_stack([joints, amplitudes, frequencies,
-                                                          phases])),
+                            (self.sines, np.column_stack([
+                                joints, amplitudes, frequencies, phases,
+                                np.sin(0.5 * scenario.dt * frequencies),
+                                np.cos(0.5 * scenario.dt * frequencies),
+                                np.sin(scenario.dt * frequencies),
+                                np.cos(scenario.dt * frequencies)])),
                             (self.faults, faults), (self.sensor_faults, sensor_faults)):
             table[:, :, i] = 0.0  # the step sums every row of sines: padding must add nothing
             table[:len(rows), :, i] = rows

@@ -49,13 +49,15 @@ from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVER
                              P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE, P_NOISE_KEY,
                              P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
                              P_NUM_STEPS, P_Q0, P_RESOLUTION, P_T_FINAL, P_TRAVEL, P_WEIGHTS,
-                             S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK, W_DISTURBANCE_MID,
-                             W_TORQUE_COST)
+                             S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK, SINE_AMPLITUDE,
+                             SINE_FREQUENCY, SINE_HALF_STEP, SINE_JOINT, SINE_PHASE, SINE_SIZE,
+                             SINE_STEP, W_DISTURBANCE_MID, W_TORQUE_COST)
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.sensors import STUCK
 
 __all__ = ["CHUNK", "DIVERGENCE_LIMITS", "akb_acceleration", "akb_inverse_dynamics",
-           "begin_rows", "commit_rows", "cycloid", "deliver", "disturbance_torque",
+           "begin_rows", "commit_rows", "cycloid", "deliver", "disturbance_stages",
+           "disturbance_torque",
            "finish_rows", "integrate_rows", "observe_rows", "payload_mass", "reset_rows",
            "rk4_arm",
            "sincos", "step_rows"]
@@ -119,16 +121,52 @@ def payload_mass(t, knots, i, count):
 
 @jit
 def disturbance_torque(t, sines, i, count):
-    """tau_d(t) of arm ``i`` (N m), from ``sines[:count, :, i]``, rows (joint, amplitude,
-    angular frequency, phase); the same sums as the vectorized pass of :func:`begin_rows`."""
+    """tau_d(t) of arm ``i`` (N m), from its sinusoids ``sines[:count, :, i]`` (fields
+    ``SINE_*``), each evaluated at ``t``."""
     d1 = d2 = d3 = 0.0
     for c in range(count):
-        value = sines[c, 1, i] * sine(sines[c, 2, i] * t + sines[c, 3, i])
-        joint = sines[c, 0, i]
+        value = sines[c, SINE_AMPLITUDE, i] * sine(sines[c, SINE_FREQUENCY, i] * t
+                                                   + sines[c, SINE_PHASE, i])
+        joint = sines[c, SINE_JOINT, i]
         d1 += value if joint == 0.0 else 0.0
         d2 += value if joint == 1.0 else 0.0
         d3 += value if joint == 2.0 else 0.0
     return d1, d2, d3
+
+
+@jit(inline="always")
+def _sinusoid_stages(amplitude, frequency, phase, sin_half, cos_half, sin_step, cos_step, t):
+    """``amplitude sin(frequency t + phase)`` at the RK4 stage times t, t + dt/2 and t + dt:
+    its sine and cosine at t turned by the angles w dt/2 and w dt, given their sines and
+    cosines (one :func:`puma_env.trig.sincos` instead of three)."""
+    s, c = sincos(frequency * t + phase)
+    return (amplitude * s, amplitude * (s * cos_half + c * sin_half),
+            amplitude * (s * cos_step + c * sin_step))
+
+
+@jit
+def disturbance_stages(t, dt, sines, i):
+    """tau_d of arm ``i`` at t, t + dt/2 and t + dt (9 values, N m): the sums of the vectorized
+    pass of :func:`begin_rows`, for one arm; a sinusoid whose argument at t is beyond
+    :data:`puma_env.trig.POLYNOMIAL_RANGE` is evaluated by numpy's sine at each time instead."""
+    d = np.zeros(9)
+    for c in range(sines.shape[0]):  # padded rows have amplitude 0: they add 0
+        frequency, phase = sines[c, SINE_FREQUENCY, i], sines[c, SINE_PHASE, i]
+        amplitude = sines[c, SINE_AMPLITUDE, i]
+        if abs(frequency * t + phase) <= trig.POLYNOMIAL_RANGE:
+            values = _sinusoid_stages(amplitude, frequency, phase,
+                                      sines[c, SINE_HALF_STEP, i], sines[c, SINE_HALF_STEP + 1, i],
+                                      sines[c, SINE_STEP, i], sines[c, SINE_STEP + 1, i], t)
+        else:
+            values = (amplitude * np.sin(frequency * t + phase),
+                      amplitude * np.sin(frequency * (t + 0.5 * dt) + phase),
+                      amplitude * np.sin(frequency * (t + dt) + phase))
+        joint = sines[c, SINE_JOINT, i]
+        for k in range(3):
+            d[3 * k] += values[k] if joint == 0.0 else 0.0
+            d[3 * k + 1] += values[k] if joint == 1.0 else 0.0
+            d[3 * k + 2] += values[k] if joint == 2.0 else 0.0
+    return d
 
 
 @jit(inline="always")
@@ -423,9 +461,10 @@ def observe_rows(start, stop, params, x, steps, out, bounds, work):
 
 
 # --- passes over arms start <= i < stop (at most CHUNK) ----------------------------------------
-# Tile rows of the disturbance: the times, one sinusoid's row, and the sums at the three times.
-_T_TIME, _T_STEP, _T_SINE, _T_SUMS = 0, 1, 2, 6
-_DISTURBANCE_ROWS = 15
+# Tile rows of the disturbance: the step's start time, one sinusoid's fields, the sums at t,
+# t + dt/2 and t + dt.
+_T_TIME, _T_SINE, _T_SUMS = 0, 1, 1 + SINE_SIZE
+_DISTURBANCE_ROWS = _T_SUMS + 9
 
 
 @jit
@@ -437,7 +476,7 @@ def begin_rows(start, stop, params, sines, faults, steps, held, locked, torque, 
     tau_d at the middle and end of the step and the torque cost ||u_s / u_max||^2 of the
     saturated command in ``work`` (rows ``W_*``).
     """
-    for i in range(arm_index(start), arm_index(stop)):  # vectorized
+    for i in range(arm_index(start), arm_index(stop)):
         out[OUT_STEP_START, i] = steps[i] * params[P_DT, i]
         work[W_TORQUE_COST, i] = (_drive(i, 0, params, torque, commands, out)
                                   + _drive(i, 1, params, torque, commands, out)
@@ -449,39 +488,34 @@ def begin_rows(start, stop, params, sines, faults, steps, held, locked, torque, 
     n = stop - start
     tile = np.zeros((_DISTURBANCE_ROWS, CHUNK))
     _load(tile, _T_TIME, out, OUT_STEP_START, 1, start, stop)
-    _load(tile, _T_STEP, params, P_DT, 1, start, stop)
-    wide = False  # an argument beyond trig.POLYNOMIAL_RANGE: then tau_d from numpy's sine
+    wide = False  # an argument beyond trig.POLYNOMIAL_RANGE: then disturbance_stages()
     for c in range(sines.shape[0]):  # padded rows have amplitude 0: they add 0
-        _load(tile, _T_SINE, sines[c], 0, 4, start, stop)
+        row = sines[c]
+        first = arm_index(start)
         for l in range(arm_index(0), arm_index(n)):  # vectorized
-            t, dt = tile[_T_TIME, l], tile[_T_STEP, l]
-            joint, amplitude = tile[_T_SINE, l], tile[_T_SINE + 1, l]
-            frequency, phase = tile[_T_SINE + 2, l], tile[_T_SINE + 3, l]
-            at_start = frequency * t + phase
-            at_mid = frequency * (t + 0.5 * dt) + phase
-            at_end = frequency * (t + dt) + phase
-            wide |= ((abs(at_start) > trig.POLYNOMIAL_RANGE)
-                     | (abs(at_mid) > trig.POLYNOMIAL_RANGE)
-                     | (abs(at_end) > trig.POLYNOMIAL_RANGE))
-            v_start = amplitude * sincos(at_start)[0]
-            v_mid = amplitude * sincos(at_mid)[0]
-            v_end = amplitude * sincos(at_end)[0]
+            i = first + l
+            t = tile[_T_TIME, l]
+            frequency, phase = row[SINE_FREQUENCY, i], row[SINE_PHASE, i]
+            wide |= abs(frequency * t + phase) > trig.POLYNOMIAL_RANGE
+            at_start, at_mid, at_end = _sinusoid_stages(
+                row[SINE_AMPLITUDE, i], frequency, phase, row[SINE_HALF_STEP, i],
+                row[SINE_HALF_STEP + 1, i], row[SINE_STEP, i], row[SINE_STEP + 1, i], t)
+            joint = row[SINE_JOINT, i]
             on1, on2, on3 = joint == 0.0, joint == 1.0, joint == 2.0
-            tile[_T_SUMS, l] += v_start if on1 else 0.0
-            tile[_T_SUMS + 1, l] += v_start if on2 else 0.0
-            tile[_T_SUMS + 2, l] += v_start if on3 else 0.0
-            tile[_T_SUMS + 3, l] += v_mid if on1 else 0.0
-            tile[_T_SUMS + 4, l] += v_mid if on2 else 0.0
-            tile[_T_SUMS + 5, l] += v_mid if on3 else 0.0
-            tile[_T_SUMS + 6, l] += v_end if on1 else 0.0
-            tile[_T_SUMS + 7, l] += v_end if on2 else 0.0
-            tile[_T_SUMS + 8, l] += v_end if on3 else 0.0
+            tile[_T_SUMS, l] += at_start if on1 else 0.0
+            tile[_T_SUMS + 1, l] += at_start if on2 else 0.0
+            tile[_T_SUMS + 2, l] += at_start if on3 else 0.0
+            tile[_T_SUMS + 3, l] += at_mid if on1 else 0.0
+            tile[_T_SUMS + 4, l] += at_mid if on2 else 0.0
+            tile[_T_SUMS + 5, l] += at_mid if on3 else 0.0
+            tile[_T_SUMS + 6, l] += at_end if on1 else 0.0
+            tile[_T_SUMS + 7, l] += at_end if on2 else 0.0
+            tile[_T_SUMS + 8, l] += at_end if on3 else 0.0
     if wide:
         for i in range(start, stop):
-            t, dt, count = out[OUT_STEP_START, i], params[P_DT, i], int(params[P_NUM_SINES, i])
-            for k, moment in enumerate((t, t + 0.5 * dt, t + dt)):
-                for j, value in enumerate(disturbance_torque(moment, sines, i, count)):
-                    tile[_T_SUMS + 3 * k + j, i - start] = value
+            sums = disturbance_stages(out[OUT_STEP_START, i], params[P_DT, i], sines, i)
+            for k in range(9):
+                tile[_T_SUMS + k, i - start] = sums[k]
     _store(tile, _T_SUMS, out, OUT_DISTURBANCE, 3, start, stop)
     _store(tile, _T_SUMS + 3, work, W_DISTURBANCE_MID, 6, start, stop)  # then W_DISTURBANCE_END
 

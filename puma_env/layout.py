@@ -18,7 +18,8 @@ __all__ = ["FAULT_SIZE", "INFO_COLUMNS", "OUT_ACTUATOR", "OUT_APPLIED", "OUT_COM
            "P_IDEAL_SENSORS", "P_LAG", "P_LIMIT", "P_MAX_CHANGE", "P_NOISE", "P_NOISE_KEY",
            "P_NUM_FAULTS", "P_NUM_KNOTS", "P_NUM_SENSOR_FAULTS", "P_NUM_SINES", "P_NUM_STEPS",
            "P_Q0", "P_RESOLUTION", "P_SIZE", "P_TRAVEL", "P_T_FINAL", "P_WEIGHTS", "S_HELD",
-           "S_LAST", "S_RATE", "S_SIZE", "S_STUCK", "W_DISTURBANCE_END", "W_DISTURBANCE_MID",
+           "S_LAST", "S_RATE", "S_SIZE", "S_STUCK", "SINE_AMPLITUDE", "SINE_FREQUENCY",
+           "SINE_HALF_STEP", "SINE_JOINT", "SINE_PHASE", "SINE_SIZE", "SINE_STEP", "W_DISTURBANCE_END", "W_DISTURBANCE_MID",
            "W_SIZE", "W_TORQUE_COST"]
 
 # Parameters of one arm (float64).
@@ -42,6 +43,16 @@ P_NOISE = 30  # 30..31: standard deviations of the noise on q (rad) and q' (rad/
 P_NOISE_KEY = 32  # key of this episode's noise draws
 P_IDEAL_SENSORS = 33  # 1.0 if the sensors give the true state (no option on): the short path
 P_SIZE = 34
+
+# Disturbance table: a sinusoid amplitude sin(w t + phase) on one joint (0-2), with the sines
+# and cosines of w dt/2 and w dt, which turn its value at a step's start to the RK4 stages.
+SINE_JOINT = 0
+SINE_AMPLITUDE = 1  # N m
+SINE_FREQUENCY = 2  # w (rad/s)
+SINE_PHASE = 3  # rad
+SINE_HALF_STEP = 4  # 4..5: sin and cos of w dt / 2
+SINE_STEP = 6  # 6..7: sin and cos of w dt
+SINE_SIZE = 8
 
 # Fault tables (actuator and sensor): six numbers a fault, see table_row() of each fault class.
 FAULT_SIZE = 6
