@@ -20,7 +20,8 @@ from puma_env.layout import (FAULT_SIZE, OUT_DELIVERED, OUT_STEP_START, P_DELAY,
                              P_FILTER_GAIN, P_IDEAL_SENSORS, P_LAG, P_LIMIT, P_MAX_CHANGE, P_NOISE,
                              P_NOISE_KEY, P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS,
                              P_NUM_SINES, P_NUM_STEPS, P_Q0, P_RESOLUTION, P_SIZE, P_T_FINAL,
-                             P_TRAVEL, P_WEIGHTS, S_SIZE, SINE_SIZE, W_SIZE)
+                             P_TRAVEL, P_WEIGHTS, S_SIZE, SINE_SIZE, ST_HELD, ST_LOCKED,
+                             ST_MEMORY, ST_SIZE, ST_TORQUE, ST_WORK, ST_X, W_SIZE)
 from puma_env.scenario import Scenario
 from puma_env.sensors import SENSOR_FAULT_KINDS
 from puma_env.typing import BoolArray, FloatArray
@@ -45,16 +46,19 @@ class ArmBatch:
 
     Attributes
     ----------
+    state : ndarray, shape (43, N)
+        Everything an arm carries from step to step but its step count (layout ``ST_*``), of
+        which the following are views.
     x : ndarray, shape (6, N)
         True state [q, q'] of each arm.
-    steps : ndarray of int64, shape (N,)
-        Steps taken in the current episode.
     held, locked : ndarray, shape (3, N)
-        Lock-in-place memory of the actuator faults.
+        Lock-in-place memory of the actuator faults (``locked`` 1.0 while held).
     torque : ndarray, shape (3, N)
         The actuators' torque over the last step (their lag and rate-limit state, N m).
     memory : ndarray, shape (21, N)
         Sensor memory (layout ``S_*``); ``delay`` the delay line of readings, (D + 1, 6, N).
+    steps : ndarray of int64, shape (N,)
+        Steps taken in the current episode.
     params : ndarray, shape (34, N)
         Parameters (layout ``P_*``); ``knots`` (K, 2, N), ``sines`` (C, 8, N), ``faults`` and
         ``sensor_faults`` (F, 6, N) the scenario tables, padded with zeros.
@@ -73,14 +77,15 @@ class ArmBatch:
         self.sines = np.zeros((1, SINE_SIZE, n))
         self.faults = np.zeros((1, FAULT_SIZE, n))
         self.sensor_faults = np.zeros((1, FAULT_SIZE, n))
-        self.x = np.zeros((6, n))
+        self.state = np.zeros((ST_SIZE, n))
+        self.x = self.state[ST_X:ST_X + 6]
+        self.held = self.state[ST_HELD:ST_HELD + 3]
+        self.locked = self.state[ST_LOCKED:ST_LOCKED + 3]
+        self.torque = self.state[ST_TORQUE:ST_TORQUE + 3]
+        self.memory = self.state[ST_MEMORY:ST_MEMORY + S_SIZE]
+        self.work = self.state[ST_WORK:ST_WORK + W_SIZE]  # a step's intermediate values (W_*)
         self.steps = np.zeros(n, dtype=np.int64)
-        self.held = np.zeros((3, n))
-        self.locked = np.zeros((3, n), dtype=bool)
-        self.torque = np.zeros((3, n))
-        self.memory = np.zeros((S_SIZE, n))
         self.delay = np.zeros((1, 6, n))
-        self.work = np.zeros((W_SIZE, n))  # a step's intermediate values (layout W_*)
         self._all = np.ones(n, dtype=bool)
 
     def load(self, i: int, scenario: Scenario, noise_key: int = 0) -> None:
@@ -140,9 +145,8 @@ class ArmBatch:
 
     def reset(self, mask: BoolArray, out: FloatArray) -> None:
         """Reset the masked arms to rest at q(0); their output rows get the reset values."""
-        reset_rows(self.params, self.knots, self.sines, self.sensor_faults, self.x, self.steps,
-                   self.held, self.locked, self.torque, self.memory, self.delay, mask, out,
-                   self.bounds, self.work)
+        reset_rows(self.params, self.knots, self.sines, self.sensor_faults, self.state,
+                   self.steps, self.delay, mask, out, self.bounds)
 
     def step(self, commands: FloatArray, out: FloatArray, active: BoolArray | None = None,
              threads: int = 1) -> None:
@@ -153,9 +157,8 @@ class ArmBatch:
         the results do not depend on it.
         """
         run_in_blocks(step_rows, self.num_arms, threads, self.params, self.knots, self.sines,
-                      self.faults, self.sensor_faults, self.x, self.steps, self.held,
-                      self.locked, self.torque, self.memory, self.delay, commands,
-                      self._all if active is None else active, out, self.bounds, self.work)
+                      self.faults, self.sensor_faults, self.state, self.steps, self.delay,
+                      commands, self._all if active is None else active, out, self.bounds)
 
     def step_arm(self, i: int, commands: FloatArray, out: FloatArray, advance: Advance) -> None:
         """Step arm ``i`` with the integration done by ``advance`` (any model or integrator);

@@ -342,7 +342,7 @@ def shortfall_motion(j, first, stop, params, knots, sines, faults, commands):
     qj, vj, _ = cycloid(start, travel, t_final, first * dt)
     out = np.zeros((OUT_SIZE, 1))
     held = np.zeros((3, 1))
-    locked = np.zeros((3, 1), dtype=np.bool_)
+    locked = np.zeros((3, 1))
     first_torque = deviation = released = 0.0
     for k in range(first, int(params[P_NUM_STEPS, 0])):
         if k == stop:

@@ -51,7 +51,8 @@ from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVER
                              P_NUM_STEPS, P_Q0, P_RESOLUTION, P_T_FINAL, P_TRAVEL, P_WEIGHTS,
                              S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK, SINE_AMPLITUDE,
                              SINE_FREQUENCY, SINE_HALF_STEP, SINE_JOINT, SINE_PHASE, SINE_SIZE,
-                             SINE_STEP, W_DISTURBANCE_MID, W_TORQUE_COST)
+                             SINE_STEP, ST_HELD, ST_LOCKED, ST_MEMORY, ST_TORQUE, ST_WORK, ST_X,
+                             W_DISTURBANCE_MID, W_SIZE, W_TORQUE_COST)
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
 from puma_env.sensors import STUCK
 
@@ -226,8 +227,8 @@ def deliver(out, i, faults, count, t, held, locked):
     """The actuator faults on the torques in ``out[OUT_DELIVERED:+3, i]``, in place (eq. 5).
 
     Faults on a joint compose in table order; a lock-in-place fault freezes the torque at its
-    first active step (``held``, ``locked``: the arms' lock memory, shape (3, N)), until its
-    end.
+    first active step (``held``, ``locked``: the arms' lock memory, shape (3, N), ``locked``
+    1.0 while held), until its end.
     """
     locking = 0  # bit j set: joint j is held by a lock-in-place fault this step
     for f in range(count):
@@ -239,12 +240,12 @@ def deliver(out, i, faults, count, t, held, locked):
         u = out[OUT_DELIVERED + j, i]
         if code == LOCK_IN_PLACE:
             locking |= 1 << j
-            if not locked[j, i]:
+            if locked[j, i] == 0.0:
                 held[j, i] = u
         out[OUT_DELIVERED + j, i] = faulty_torque(code, u, t, onset, faults[f, 4, i],
                                                   faults[f, 5, i], held[j, i])  # eq. (5)
     for j in range(3):
-        locked[j, i] = (locking >> j) & 1 == 1
+        locked[j, i] = 1.0 if (locking >> j) & 1 == 1 else 0.0
 
 
 @jit
@@ -486,8 +487,11 @@ def begin_rows(start, stop, params, sines, faults, steps, held, locked, torque, 
         if count > 0:
             deliver(out, i, faults, count, out[OUT_STEP_START, i], held, locked)
     n = stop - start
-    tile = np.zeros((_DISTURBANCE_ROWS, CHUNK))
+    tile = np.empty((_DISTURBANCE_ROWS, CHUNK))
     _load(tile, _T_TIME, out, OUT_STEP_START, 1, start, stop)
+    for k in range(9):
+        for l in range(n):
+            tile[_T_SUMS + k, l] = 0.0
     wide = False  # an argument beyond trig.POLYNOMIAL_RANGE: then disturbance_stages()
     for c in range(sines.shape[0]):  # padded rows have amplitude 0: they add 0
         row = sines[c]
@@ -578,15 +582,24 @@ def finish_rows(start, stop, params, knots, sensor_faults, x, steps, memory, del
     observe_rows(start, stop, params, x, steps, out, bounds, work)
 
 
+@jit(forceinline=True)
+def _views(state):
+    """The parts of the state array (rows ``ST_*``): x, held, locked, torque, memory, work."""
+    return (state[ST_X:ST_X + 6], state[ST_HELD:ST_HELD + 3], state[ST_LOCKED:ST_LOCKED + 3],
+            state[ST_TORQUE:ST_TORQUE + 3], state[ST_MEMORY:ST_MEMORY + S_SIZE],
+            state[ST_WORK:ST_WORK + W_SIZE])
+
+
 @jit(nogil=True)
-def step_rows(start, stop, params, knots, sines, faults, sensor_faults, x, steps, held, locked,
-              torque, memory, delay, commands, active, out, bounds, work):
+def step_rows(start, stop, params, knots, sines, faults, sensor_faults, state, steps, delay,
+              commands, active, out, bounds):
     """Step the arms ``start <= i < stop`` whose ``active`` flag is set, chunk by chunk of
     consecutive active arms.
 
     Compiled without the GIL, so threads can step disjoint ranges of arms at once
     (:meth:`puma_env.batch.ArmBatch.step`).
     """
+    x, held, locked, torque, memory, work = _views(state)
     i = start
     while i < stop:
         if not active[i]:
@@ -604,10 +617,10 @@ def step_rows(start, stop, params, knots, sines, faults, sensor_faults, x, steps
 
 
 @jit
-def reset_rows(params, knots, sines, sensor_faults, x, steps, held, locked, torque, memory, delay,
-               mask, out, bounds, work):
+def reset_rows(params, knots, sines, sensor_faults, state, steps, delay, mask, out, bounds):
     """Put the arms whose ``mask`` flag is set at rest at q(0), clear their memory and write
     their reset output columns."""
+    x, held, locked, torque, memory, work = _views(state)
     for i in range(params.shape[1]):
         if not mask[i]:
             continue
@@ -615,7 +628,7 @@ def reset_rows(params, knots, sines, sensor_faults, x, steps, held, locked, torq
             x[j, i] = params[P_Q0 + j, i]
             x[3 + j, i] = 0.0
             held[j, i] = 0.0
-            locked[j, i] = False
+            locked[j, i] = 0.0
             torque[j, i] = 0.0
         for k in range(S_SIZE):
             memory[k, i] = 0.0

@@ -19,7 +19,8 @@ __all__ = ["FAULT_SIZE", "INFO_COLUMNS", "OUT_ACTUATOR", "OUT_APPLIED", "OUT_COM
            "P_NUM_FAULTS", "P_NUM_KNOTS", "P_NUM_SENSOR_FAULTS", "P_NUM_SINES", "P_NUM_STEPS",
            "P_Q0", "P_RESOLUTION", "P_SIZE", "P_TRAVEL", "P_T_FINAL", "P_WEIGHTS", "S_HELD",
            "S_LAST", "S_RATE", "S_SIZE", "S_STUCK", "SINE_AMPLITUDE", "SINE_FREQUENCY",
-           "SINE_HALF_STEP", "SINE_JOINT", "SINE_PHASE", "SINE_SIZE", "SINE_STEP", "W_DISTURBANCE_END", "W_DISTURBANCE_MID",
+           "SINE_HALF_STEP", "SINE_JOINT", "SINE_PHASE", "SINE_SIZE", "SINE_STEP", "ST_HELD",
+           "ST_LOCKED", "ST_MEMORY", "ST_SIZE", "ST_TORQUE", "ST_WORK", "ST_X", "W_DISTURBANCE_END", "W_DISTURBANCE_MID",
            "W_SIZE", "W_TORQUE_COST"]
 
 # Parameters of one arm (float64).
@@ -64,6 +65,17 @@ S_HELD = 6  # 6..11
 S_STUCK = 12  # 12..17 (1.0 if stuck)
 S_RATE = 18  # 18..20
 S_SIZE = 21
+
+# State of one arm, in one array (ArmBatch.state) so that the step takes few arguments: the
+# true state [q, q'], the lock-in-place memory, the drives' torque, the sensor memory (S_*)
+# and the work of a step (W_*).
+ST_X = 0  # 0..5
+ST_HELD = 6  # 6..8: the torque a lock-in-place fault froze (N m)
+ST_LOCKED = 9  # 9..11: 1.0 while a lock-in-place fault holds the joint
+ST_TORQUE = 12  # 12..14: the actuators' torque over the last step (N m)
+ST_MEMORY = 15  # 15..35: sensor memory, S_* below
+ST_WORK = 36  # 36..42: W_* below
+ST_SIZE = 43
 
 # Work of one arm within a step: what one pass of the step hands to the next.
 W_TORQUE_COST = 0  # ||u_s / u_max||^2 of the saturated command, for the reward
