@@ -14,16 +14,16 @@ its last axis (the state ``x[k, i]``, the parameters ``params[P_*, i]``, the out
 :mod:`puma_env.layout`), so one quantity of consecutive arms is contiguous. The step runs over
 chunks of at most :data:`CHUNK` consecutive arms (their rows stay in the L2 cache), in passes:
 
-1. :func:`begin_rows`: the saturation of the command and the actuator's lag and rate limit
-   (a vectorized loop), the actuator faults (a loop over the arms that have any), and the
-   disturbance tau_d at the step's start, middle and end (a vectorized loop per sinusoid);
+1. :func:`begin_rows`: the saturation of the command and the actuator's lag and rate limit,
+   the actuator faults (a loop over the arms that have any), and the disturbance tau_d at the
+   step's start, middle and end (a vectorized loop per sinusoid);
 2. the integration over ``dt`` with the torque held: RK4 with the payload m0 and tau_d at the
    stage times, the sines and cosines of the joint angles by :func:`puma_env.trig.sincos`, the
    divergence check and the new state (:func:`integrate_rows`, a vectorized loop); the env's
    numpy path integrates with any model and integrator instead (:func:`commit_rows`);
 3. :func:`finish_rows`: the payload at the new time and the measurement chain of the arms
    whose sensors are not ideal (a loop over arms), then the reference at the new time, the
-   reward and the observation (a vectorized loop).
+   reward and the observation (:func:`observe_rows`, a vectorized loop).
 
 A vectorized loop is one the compiler turns into packed vector instructions (four arms per
 instruction with AVX2): its body has no call it cannot inline, no branch it cannot turn into a
