@@ -97,9 +97,13 @@ def main(argv: list[str]) -> int:
     README.write_text(_replace_block(readme, "tuning-verdicts", _verdicts(reports["clean"])),
                       encoding="utf-8")
     controllers = ("ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "dob")
-    components = ["tuning", "sampler", "statistics",
-                  *(provenance.closed_loop(c) for c in controllers)]
     for study in STUDIES:
+        # the laws with their defaults and with the study's own gains, whose test scores the
+        # report holds: a change of the simulator that moves them moves the report
+        components = ["tuning", "sampler", "statistics",
+                      *(provenance.closed_loop(c) for c in controllers),
+                      *(provenance.closed_loop(c, Path(gain_files[study]).stem)
+                        for c in controllers if study in gain_files)]
         files = [gain_files[study]] if study in gain_files else []
         if study == "pareto":
             files.append("docs/figures/tuning_pareto.png")
