@@ -43,7 +43,7 @@ from puma_env.vector_env import PumaFaultyVectorEnv
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_speed import machine, verdict  # noqa: E402  (the same machine report)
+from bench_speed import machine, verdict
 
 TARGET_STUDY_WALL = 90.0  # s, 1000 episodes x 6 controllers
 TARGET_SPEEDUP = 10.0  # batched vs per-episode, same run

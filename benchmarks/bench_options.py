@@ -27,8 +27,14 @@ import puma_env  # noqa: F401  (registers PumaFaulty-v0)
 from puma_env import scenarios
 from puma_env.actuator import ActuatorDynamics
 from puma_env.scenario import Scenario
-from puma_env.sensors import (PUMA560_ENCODER_RESOLUTION, SensorBias, SensorDrift, SensorDropout,
-                              SensorNoise, StuckSensor)
+from puma_env.sensors import (
+    PUMA560_ENCODER_RESOLUTION,
+    SensorBias,
+    SensorDrift,
+    SensorDropout,
+    SensorNoise,
+    StuckSensor,
+)
 
 SIZES = (1024, 4096)
 

@@ -40,8 +40,8 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from puma_env import scenarios
-from puma_env.scenario import Scenario
 from puma_env.sb3 import Sb3VecEnv
+from puma_env.scenario import Scenario
 from puma_env.vector_env import arm_info
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

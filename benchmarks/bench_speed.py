@@ -187,8 +187,8 @@ def main(argv: list[str] | None = None) -> None:
         lines.append(f"| {n} | {vector[n]:,.0f} | {1e6 / vector[n]:.2f} | "
                      f"{vector[n] / puma:.1f} |")
     sync = vector_env_rate(64, 40_000, trials, "sync")
-    lines += ["", f"Gymnasium's `SyncVectorEnv` over 64 single envs: {sync:,.0f} env steps/s "
-                  f"(the native one: {vector[64] / sync:.1f} times that)."]
+    lines += ["", (f"Gymnasium's `SyncVectorEnv` over 64 single envs: {sync:,.0f} env steps/s "
+                  f"(the native one: {vector[64] / sync:.1f} times that).")]
 
     # 3. act()
     costs = act_costs(number=500 if args.quick else 2000, repeat=5 if args.quick else 15)
@@ -203,8 +203,8 @@ def main(argv: list[str] | None = None) -> None:
                                                                          else 1))
         study = wall_time(["--episodes", str(episodes), "--workers", "2", "--quiet"])
         lines += ["", "## `puma-eval` wall time (fresh process)", "", "| run | s |",
-                  "| --- | ---: |", f"| default table (paper scenario, no figures) | "
-                  f"{table:.2f} |",
+                  "| --- | ---: |", (f"| default table (paper scenario, no figures) | "
+                  f"{table:.2f} |"),
                   f"| Monte Carlo, `--episodes {episodes} --workers 2` | {study:.1f} |"]
     else:
         lines += ["", "## `puma-eval` wall time", "", "not available (no evaluate.cli.puma_eval)"]
