@@ -6,8 +6,8 @@ directory, and this checkout (its working tree, uncommitted changes included). E
 in a child process of this script (``--child``) with ``PYTHONPATH`` set to that tree and a
 ``NUMBA_CACHE_DIR`` of its own, so neither imports nor compile caches mix. The children live
 for the whole run and take their orders over a pipe, so the measurements of the two trees
-interleave: each round times every configuration on the old tree and then on the new one,
-and both see the same load.
+interleave: in each round every configuration is measured ``--repeats`` times on the old
+tree and on the new one in turn (old, new, old, new, ...), so both see the same load.
 
 What is timed is ``ArmBatch.step`` alone, the compiled step of all arms on ``threads`` threads,
 not the Python env around it. The batch is built by ``PumaFaultyVectorEnv(N, scenario=...)``
@@ -15,8 +15,8 @@ and ``reset(seed=0)``; then each arm's step counter is set to an offset drawn un
 ``[0, num_steps - K)``, so the arms are spread over the episode (faults, payload ramp and
 holding phases all occur), and the command holds each arm against gravity with the constant
 torques G(q0) of the AKB model, so the arms neither fall nor diverge. One measurement: the
-batch restored to that spread state, one warm-up step, then K steps timed; the median of
-``--repeats`` measurements is the round's arm-steps/s. The report gives, per configuration,
+batch restored to that spread state, one warm-up step, then K steps timed; the median of a
+tree's ``--repeats`` measurements is its arm-steps/s in the round. The report gives, per configuration,
 the median over rounds of each tree's rate and the median (and range) of the per-round ratios
 new/old, with the machine and its load at the start and the end.
 
@@ -190,20 +190,15 @@ def spread_batch(scenario: str, num_arms: int, steps: int, seed: int = SEED) -> 
     return SpreadBatch(arms, commands, out, last, layout.OUT_TERMINATED, snapshot)
 
 
-def time_steps(batch: SpreadBatch, steps: int, threads: int, repeats: int) -> float:
-    """The median arm-steps/s of ``repeats`` measurements of ``steps`` steps of ``batch``.
-
-    Each measurement restores the spread state and takes one untimed warm-up step first.
-    """
-    rates = []
-    for _ in range(repeats):
-        batch.restore()
+def time_steps(batch: SpreadBatch, steps: int, threads: int) -> float:
+    """Arm-steps/s of ``steps`` steps of ``batch`` from its spread state, after one untimed
+    warm-up step."""
+    batch.restore()
+    batch.step(threads)
+    start = time.perf_counter()
+    for _ in range(steps):
         batch.step(threads)
-        start = time.perf_counter()
-        for _ in range(steps):
-            batch.step(threads)
-        rates.append(batch.num_arms * steps / (time.perf_counter() - start))
-    return statistics.median(rates)
+    return batch.num_arms * steps / (time.perf_counter() - start)
 
 
 def serve(steps: int) -> None:
@@ -211,7 +206,7 @@ def serve(steps: int) -> None:
 
     A request ``{"op": "prepare", "scenario": s, "num_arms": n, "threads": [1, 2]}`` builds
     that batch and steps it once on each thread count (compiling the kernel);
-    ``{"op": "time", "scenario": s, "num_arms": n, "threads": t, "repeats": r}`` answers
+    ``{"op": "time", "scenario": s, "num_arms": n, "threads": t}`` answers one measurement,
     ``{"rate": arm-steps/s, "diverged": fraction}``. Batches are built once and kept.
     """
     replies = sys.stdout
@@ -229,7 +224,7 @@ def serve(steps: int) -> None:
                 batch.step(threads)
             reply = {"layout": "arms last (SoA)" if batch.arms_last else "arms first"}
         else:
-            rate = time_steps(batch, steps, int(request["threads"]), int(request["repeats"]))
+            rate = time_steps(batch, steps, int(request["threads"]))
             reply = {"rate": rate, "diverged": batch.diverged_fraction()}
         replies.write(json.dumps(reply) + "\n")
         replies.flush()
@@ -404,7 +399,7 @@ def measure_rounds(children: Sequence[KernelChild], configs: Sequence[Config], r
         The old tree's child, then the new tree's.
     configs : sequence of Config
     rounds, repeats : int
-        Rounds; measurements per round and tree (their median counts).
+        Rounds; measurements per round and tree, of which the median is the round's rate.
 
     Returns
     -------
@@ -413,15 +408,18 @@ def measure_rounds(children: Sequence[KernelChild], configs: Sequence[Config], r
     results = {config: Timings({child.tree.label: [] for child in children})
                for config in configs}
     for round_index in range(rounds):
-        for config in configs:
-            for child in children:
-                child.send(op="time", repeats=repeats, **config._asdict())
-                reply = child.receive()
-                timings = results[config]
-                timings.rates[child.tree.label].append(reply["rate"])
-                timings.diverged = max(timings.diverged, reply["diverged"])
+        for config, timings in results.items():
+            measured: dict[str, list[float]] = {child.tree.label: [] for child in children}
+            for _ in range(repeats):
+                for child in children:
+                    child.send(op="time", **config._asdict())
+                    reply = child.receive()
+                    measured[child.tree.label].append(reply["rate"])
+                    timings.diverged = max(timings.diverged, reply["diverged"])
+            for label, rates in measured.items():
+                timings.rates[label].append(statistics.median(rates))
             print(f"round {round_index + 1}/{rounds} {config.scenario} N={config.num_arms} "
-                  f"threads={config.threads}: new/old {results[config].ratios()[-1]:.3f}",
+                  f"threads={config.threads}: new/old {timings.ratios()[-1]:.3f}",
                   file=sys.stderr, flush=True)
     return results
 
@@ -479,8 +477,9 @@ def rate_table(results: dict[Config, Timings]) -> list[str]:
 def method_line(results: dict[Config, Timings], rounds: int, repeats: int, steps: int) -> str:
     """A markdown line saying how the rates were measured."""
     diverged = max(timings.diverged for timings in results.values())
-    return (f"- {rounds} rounds (old, then new, per configuration); per round the median of "
-            f"{repeats} measurements of {steps} steps of `ArmBatch.step`, arms spread over the "
+    return (f"- {rounds} rounds; in each, per configuration, {repeats} measurements per tree "
+            f"(old, new, old, new, ...), their median the round's rate; a measurement: "
+            f"{steps} steps of `ArmBatch.step`, arms spread over the "
             f"episode, held against gravity by G(q0); at most {diverged:.1%} of the arms "
             "diverged in a measurement")
 
