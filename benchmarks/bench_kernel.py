@@ -16,9 +16,9 @@ and ``reset(seed=0)``; then each arm's step counter is set to an offset drawn un
 holding phases all occur), and the command holds each arm against gravity with the constant
 torques G(q0) of the AKB model, so the arms neither fall nor diverge. One measurement: the
 batch restored to that spread state, one warm-up step, then K steps timed; the median of a
-tree's ``--repeats`` measurements is its arm-steps/s in the round. The report gives, per configuration,
-the median over rounds of each tree's rate and the median (and range) of the per-round ratios
-new/old, with the machine and its load at the start and the end.
+tree's ``--repeats`` measurements is its arm-steps/s in the round. The report gives, per
+configuration, the median over rounds of each tree's rate and the median (and range) of the
+per-round ratios new/old, with the machine and its load at the start and the end.
 
 The two layouts are told apart by the shape of ``ArmBatch.x``: (N, 6) in the arm-major
 baseline, (6, N) in a structure-of-arrays kernel with the arms on the last axis of every
@@ -61,7 +61,7 @@ SIZES = (1024, 4096, 16384)
 THREADS = (1, 2)
 STEPS = 200  # steps timed per measurement
 ROUNDS = 5
-REPEATS = 3  # measurements per round, of which the median counts
+REPEATS = 3  # measurements per round and tree, of which the median counts
 SEED = 0
 
 
@@ -176,10 +176,11 @@ def spread_batch(scenario: str, num_arms: int, steps: int, seed: int = SEED) -> 
     env.reset(seed=seed)
     arms = env._arms
     last = arms_on_last_axis(arms)
-    params = arms.params[layout.P_NUM_STEPS, :] if last else arms.params[:, layout.P_NUM_STEPS]
-    room = params.astype(np.int64) - steps
+    num_steps = (arms.params[layout.P_NUM_STEPS, :] if last
+                 else arms.params[:, layout.P_NUM_STEPS]).astype(np.int64)
+    room = num_steps - steps
     if np.any(room < 1):
-        raise ValueError(f"{steps} steps do not fit in an episode of {int(params.min())} steps")
+        raise ValueError(f"{steps} steps do not fit in an episode of {num_steps.min()} steps")
     arms.steps[...] = np.random.default_rng(seed).integers(0, room)
     q0 = arms.x[:3, :].T if last else arms.x[:, :3]
     holding = make_model("akb1986").gravity(q0)  # G(q0), (N, 3)
@@ -205,7 +206,8 @@ def serve(steps: int) -> None:
     """The child's loop: answer one JSON request per line of stdin with one JSON line.
 
     A request ``{"op": "prepare", "scenario": s, "num_arms": n, "threads": [1, 2]}`` builds
-    that batch and steps it once on each thread count (compiling the kernel);
+    that batch and steps it once on each thread count (compiling the kernel), and answers
+    the layout found and the directory ``puma_env`` was imported from;
     ``{"op": "time", "scenario": s, "num_arms": n, "threads": t}`` answers one measurement,
     ``{"rate": arm-steps/s, "diverged": fraction}``. Batches are built once and kept.
     """
@@ -222,7 +224,8 @@ def serve(steps: int) -> None:
             for threads in request["threads"]:
                 batch.restore()
                 batch.step(threads)
-            reply = {"layout": "arms last (SoA)" if batch.arms_last else "arms first"}
+            reply = {"layout": "arms last (SoA)" if batch.arms_last else "arms first",
+                     "source": str(Path(sys.modules["puma_env"].__file__).parent)}
         else:
             rate = time_steps(batch, steps, int(request["threads"]))
             reply = {"rate": rate, "diverged": batch.diverged_fraction()}
@@ -287,7 +290,7 @@ def prepare_trees(baseline: str, workdir: Path) -> tuple[Tree, Tree]:
     with tarfile.open(fileobj=io.BytesIO(_git("archive", "--format=tar", commit))) as archive:
         archive.extractall(source, filter="data")
     head = _git("rev-parse", "--short", "HEAD").decode().strip()
-    dirty = bool(_git("status", "--porcelain", "--untracked-files=no").strip())
+    dirty = bool(_git("status", "--porcelain").strip())
     trees = []
     for label, path, description in (
             ("old", source, f"`git archive {commit}` (baseline {baseline})"),
@@ -351,7 +354,7 @@ def prepare(children: Sequence[KernelChild], configs: Sequence[Config]) -> dict[
     Returns
     -------
     dict of str to str
-        Each tree's label -> the layout its child detected.
+        Each tree's label -> the layout its child found and where its ``puma_env`` is from.
     """
     batches = sorted({(c.scenario, c.num_arms) for c in configs})
     threads = sorted({c.threads for c in configs})
@@ -361,7 +364,8 @@ def prepare(children: Sequence[KernelChild], configs: Sequence[Config]) -> dict[
     layouts = {}
     for child in children:
         for _ in batches:
-            layouts[child.tree.label] = child.receive()["layout"]
+            reply = child.receive()
+            layouts[child.tree.label] = f"{reply['layout']}, `puma_env` from {reply['source']}"
     return layouts
 
 
@@ -455,7 +459,7 @@ def machine_lines(load_start: Sequence[float]) -> list[str]:
 
 
 def tree_lines(trees: Sequence[Tree], layouts: dict[str, str]) -> list[str]:
-    """Markdown lines naming each tree and the layout its child found."""
+    """Markdown lines naming each tree, the layout its child found and its source."""
     return [f"- {tree.label}: {tree.description}; layout: {layouts[tree.label]}"
             for tree in trees]
 
