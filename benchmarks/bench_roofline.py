@@ -50,7 +50,7 @@ from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import bench_kernel
 import numba
@@ -480,24 +480,47 @@ def byte_table(costs: dict[tuple[str, str], StepCost]) -> list[str]:
     return lines
 
 
-def roofline_table(costs: dict[tuple[str, str], StepCost], timings: dict[Config, Any],
-                   peaks: dict[int, float], bandwidths: dict[int, float]) -> list[str]:
+class RooflinePoint(NamedTuple):
+    """One tree's step in one configuration, placed against the machine's peaks."""
+
+    label: str
+    config: Config
+    rate: float  # arm-steps/s
+    flop_rate: float  # GFLOP/s
+    byte_rate: float  # GB/s
+    compute: float  # fraction of the FMA peak
+    memory: float  # fraction of the triad
+    limit: float  # arm-steps/s the roofline allows
+
+
+def roofline_points(costs: dict[tuple[str, str], StepCost], timings: dict[Config, Any],
+                    peaks: dict[int, float], bandwidths: dict[int, float]
+                    ) -> list[RooflinePoint]:
+    """Every tree in every timed configuration, placed against the peaks of as many threads."""
+    points = []
+    for config, timing in timings.items():
+        peak, bandwidth = peaks[config.threads], bandwidths[config.threads]
+        for label in ("old", "new"):
+            cost, rate = costs[(label, config.scenario)], timing.median(label)
+            flop_rate, byte_rate = cost.flops * rate / 1e9, cost.total_bytes * rate / 1e9
+            limit = min(peak / cost.flops, bandwidth / cost.total_bytes) * 1e9
+            points.append(RooflinePoint(label, config, rate, flop_rate, byte_rate,
+                                        flop_rate / peak, byte_rate / bandwidth, limit))
+    return points
+
+
+def roofline_table(points: Sequence[RooflinePoint]) -> list[str]:
     """Markdown table: achieved GFLOP/s and GB/s of each tree against the peaks."""
     lines = [("| tree | scenario | N | threads | arm-steps/s | GFLOP/s | of FMA peak | GB/s | "
               "of triad | roofline limit (arm-steps/s) | closer bound |"),
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
-    for config, timing in timings.items():
-        for label in ("old", "new"):
-            cost = costs[(label, config.scenario)]
-            rate = timing.median(label)
-            flop_rate, byte_rate = cost.flops * rate / 1e9, cost.total_bytes * rate / 1e9
-            peak, bandwidth = peaks[config.threads], bandwidths[config.threads]
-            limit = min(peak / cost.flops, bandwidth / cost.total_bytes) * 1e9
-            compute, memory = flop_rate / peak, byte_rate / bandwidth
-            bound = "compute" if compute >= memory else "memory"
-            lines.append(f"| {label} | {config.scenario} | {config.num_arms} | "
-                         f"{config.threads} | {rate:.3g} | {flop_rate:.2f} | {compute:.1%} | "
-                         f"{byte_rate:.2f} | {memory:.1%} | {limit:.3g} | {bound} |")
+    for point in points:
+        config = point.config
+        bound = "compute" if point.compute >= point.memory else "memory"
+        lines.append(f"| {point.label} | {config.scenario} | {config.num_arms} | "
+                     f"{config.threads} | {point.rate:.3g} | {point.flop_rate:.2f} | "
+                     f"{point.compute:.1%} | {point.byte_rate:.2f} | {point.memory:.1%} | "
+                     f"{point.limit:.3g} | {bound} |")
     return lines
 
 
@@ -540,17 +563,18 @@ def count_section(costs: dict[tuple[str, str], StepCost], arms: int, steps: int)
     return lines
 
 
-def roofline_section(costs: dict[tuple[str, str], StepCost], timings: dict[Config, Any],
-                     peaks: dict[int, float], bandwidths: dict[int, float],
-                     rounds: int) -> list[str]:
+def roofline_section(points: Sequence[RooflinePoint], rounds: int) -> list[str]:
     """Markdown: the roofline table of both trees and how to read it."""
-    size = next(iter(timings)).num_arms
-    return [f"### Roofline (N = {size}; {rounds} rounds, old and new alternating, median)",
-            "", *roofline_table(costs, timings, peaks, bandwidths), "",
+    nearest = max(max(point.compute, point.memory) for point in points)
+    far = (f" The nearest roof is at {nearest:.0%}: where both fractions are small, neither "
+           "peak bounds the step; its instruction stream does (scalar arithmetic, "
+           "dependencies, libm calls)." if nearest < 0.5 else "")
+    return [(f"### Roofline (N = {points[0].config.num_arms}; {rounds} rounds, old and new "
+             "alternating, median)"), "", *roofline_table(points), "",
             ("GFLOP/s = flops per arm-step x arm-steps/s, against the FMA peak of as many "
              "threads; GB/s = bytes per arm-step x arm-steps/s, against the best triad. "
              "Roofline limit: min(peak / flops, bandwidth / bytes) per arm-step. Closer "
-             "bound: the larger of the two fractions.")]
+             f"bound: the larger of the two fractions.{far}")]
 
 
 def parse_arguments(argv: list[str] | None) -> argparse.Namespace:
@@ -617,7 +641,8 @@ def main(argv: list[str] | None = None) -> None:
                      *bench_kernel.tree_lines(trees, layouts), "",
                      *peak_section(peaks, triads, fmas, repeats), "",
                      *count_section(costs, args.count_arms, args.count_steps), "",
-                     *roofline_section(costs, timings, peaks, bandwidths, args.rounds)]))
+                     *roofline_section(roofline_points(costs, timings, peaks, bandwidths),
+                                       args.rounds)]))
 
 
 if __name__ == "__main__":
