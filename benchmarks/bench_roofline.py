@@ -342,12 +342,31 @@ def watched(name: str, array: np.ndarray) -> WatchedArray:
     return view
 
 
+class _ScratchOfCountedFloats:
+    """numpy, but for ``empty`` and ``zeros``, which give object arrays of CountedFloat(0):
+    put in place of ``np`` in the step's module, it makes the step's own scratch arrays (the
+    tiles of a structure-of-arrays kernel) keep what passes through them counted, instead of
+    turning it into plain floats."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(np, name)
+
+    @staticmethod
+    def empty(shape: Any, dtype: Any = float) -> np.ndarray:
+        if np.dtype(dtype) != np.float64:
+            return np.empty(shape, dtype=dtype)
+        return np.frompyfunc(CountedFloat, 1, 1)(np.zeros(shape)).astype(object)
+
+    zeros = empty
+
+
 def count_step(scenario: str, num_arms: int, steps: int) -> dict[str, Any]:
     """Operation counts and array accesses of ``steps`` steps of ``num_arms`` arms.
 
     Runs in a child with ``NUMBA_DISABLE_JIT=1``: the tree's step is plain Python then. The
     batch is ``bench_kernel.spread_batch``'s; the counters start empty just before the first
-    step, so the reset is not counted.
+    step, so the reset is not counted. The step's own scratch arrays are made of CountedFloats
+    too (:class:`_ScratchOfCountedFloats`).
 
     Returns
     -------
@@ -355,7 +374,10 @@ def count_step(scenario: str, num_arms: int, steps: int) -> dict[str, Any]:
         ``arm_steps``, ``counts`` (counter name -> total) and ``arrays`` (name, bytes per
         arm, whether it has an arm axis, read, written).
     """
+    from puma_env import kernels
+
     batch = bench_kernel.spread_batch(scenario, num_arms, steps)
+    kernels.np = _ScratchOfCountedFloats()  # after the batch is built, for the step alone
     arms = batch.arms
     axis = -1 if batch.arms_last else 0
     originals = {name: value for name, value in vars(arms).items()
