@@ -156,9 +156,13 @@ class ArmBatch:
         With ``threads`` > 1 (and numba), blocks of arms are stepped on that many threads;
         the results do not depend on it.
         """
-        run_in_blocks(step_rows, self.num_arms, threads, self.params, self.knots, self.sines,
-                      self.faults, self.sensor_faults, self.state, self.steps, self.delay,
-                      commands, self._all if active is None else active, out, self.bounds)
+        arrays = (self.params, self.knots, self.sines, self.faults, self.sensor_faults,
+                  self.state, self.steps, self.delay, commands,
+                  self._all if active is None else active, out, self.bounds)
+        if threads <= 1:  # one call, the single env's step: no more Python than that
+            step_rows(0, self.num_arms, *arrays)
+        else:
+            run_in_blocks(step_rows, self.num_arms, threads, *arrays)
 
     def step_arm(self, i: int, commands: FloatArray, out: FloatArray, advance: Advance) -> None:
         """Step arm ``i`` with the integration done by ``advance`` (any model or integrator);
