@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 
 from puma_env import batch, kernels, layout, scenarios
+from puma_env.disturbances import Disturbance, SinusoidalTorque
 from puma_env.jit import NUMBA_AVAILABLE
+from puma_env.trig import POLYNOMIAL_RANGE
 
 PACKED = re.compile(r"\bv?(?:mul|add|sub|div)pd\s")
 SCALAR = re.compile(r"\bv?(?:mul|add|sub|div)sd\s")
@@ -54,3 +56,29 @@ def test_the_heavy_passes_are_vectorized(arms, name):
     asm = _assembly(getattr(kernels, name), *args)
     packed, scalar = len(PACKED.findall(asm)), len(SCALAR.findall(asm))
     assert packed >= 0.5 * scalar, (packed, scalar)
+
+
+def test_a_sinusoid_beyond_the_polynomial_range_is_numpys_and_changes_no_other_arm():
+    """A 1e6 rad/s sinusoid passes trig.POLYNOMIAL_RANGE after 0.82 s: from then on that
+    sinusoid, on that arm, is numpy's sine at each RK4 stage; the arm beside it in the same
+    chunk gets bit for bit what it gets alone."""
+    fast = scenarios.paper().replace(disturbance=Disturbance((
+        SinusoidalTorque(joint=2, amplitude=5.0, angular_frequency=1e6, phase=0.3),
+        SinusoidalTorque(joint=1, amplitude=20.0, angular_frequency=3.0, phase=0.1))))
+    together = batch.ArmBatch(2, np.ones(15), (1.0, 1.0, 1.0))
+    alone = batch.ArmBatch(1, np.ones(15), (1.0, 1.0, 1.0))
+    together.load(0, fast)
+    together.load(1, scenarios.paper())
+    alone.load(0, scenarios.paper())
+    out_together = np.zeros((layout.OUT_SIZE, 2))
+    out_alone = np.zeros((layout.OUT_SIZE, 1))
+    together.reset(np.ones(2, dtype=bool), out_together)
+    alone.reset(np.ones(1, dtype=bool), out_alone)
+    for arms, out in ((together, out_together), (alone, out_alone)):
+        arms.steps[:] = 900  # t = 0.9 s: the fast sinusoid's argument is 9e5 rad
+        arms.step(np.zeros((3, arms.num_arms)), out)
+    t = out_together[layout.OUT_STEP_START, 0]
+    assert abs(1e6 * t) > POLYNOMIAL_RANGE
+    np.testing.assert_allclose(out_together[layout.OUT_DISTURBANCE:layout.OUT_DISTURBANCE + 3, 0],
+                               fast.disturbance.torque(t), rtol=0.0, atol=1e-13)
+    np.testing.assert_array_equal(out_together[:, 1], out_alone[:, 0])
