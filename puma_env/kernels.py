@@ -414,7 +414,8 @@ def _reference_joint(tile, l, j, bounds, phase, sin_phase, cos_phase):
     """Eq. (48) for joint ``j`` of tile column ``l``: its reference into the observation, its
     error; returns the squared errors of angle and rate."""
     t_final = tile[_O_PARAMS + P_T_FINAL - P_Q0, l]
-    q_d, qd_d, qdd_d = cycloid_of_phase(tile[_O_PARAMS + j, l], tile[_O_PARAMS + 3 + j, l],
+    q_d, qd_d, qdd_d = cycloid_of_phase(tile[_O_PARAMS + j, l],
+                                        tile[_O_PARAMS + P_TRAVEL - P_Q0 + j, l],
                                         t_final, tile[_O_TIME, l] < t_final, phase, sin_phase,
                                         cos_phase)  # eq. (48)
     error, rate_error = q_d - tile[_O_X + j, l], qd_d - tile[_O_X + 3 + j, l]
