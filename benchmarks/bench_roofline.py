@@ -51,6 +51,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
+from unittest import mock
 
 import bench_kernel
 import numba
@@ -377,7 +378,6 @@ def count_step(scenario: str, num_arms: int, steps: int) -> dict[str, Any]:
     from puma_env import kernels
 
     batch = bench_kernel.spread_batch(scenario, num_arms, steps)
-    kernels.np = _ScratchOfCountedFloats()  # after the batch is built, for the step alone
     arms = batch.arms
     axis = -1 if batch.arms_last else 0
     originals = {name: value for name, value in vars(arms).items()
@@ -388,7 +388,7 @@ def count_step(scenario: str, num_arms: int, steps: int) -> dict[str, Any]:
     originals.update(commands=batch.commands, out=batch.out)
     COUNTS.clear()
     ACCESS.clear()
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), mock.patch.object(kernels, "np", _ScratchOfCountedFloats()):
         for _ in range(steps):
             STORED.clear()
             arms.step(commands, out, active=None, threads=1)
