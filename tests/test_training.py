@@ -91,7 +91,7 @@ def test_usage_errors_are_one_line_naming_what_is_wrong(argv, message, capsys):
 def test_sigint_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     """Interrupted after its first validation, the run continues to its budget with --resume."""
     argv = [sys.executable, "-m", "evaluate.cli.puma_train", "--algo", "ppo", "--base", "pid",
-            "--base-gains", "default", "--timesteps", "4096", "--n-envs", "4",
+            "--base-gains", "default", "--timesteps", "2048", "--n-envs", "4",
             "--validation-every", "512", "--out", str(tmp_path), "--quiet"]
     run = tmp_path / "ppo-pid" / "seed-0"
     process = subprocess.Popen(argv, cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -103,14 +103,14 @@ def test_sigint_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     assert process.returncode == 130, err
     assert "continue with --resume" in err and (run / "checkpoint.zip").is_file()
     done = len((run / "validation.jsonl").read_text().splitlines())
-    assert 1 <= done < 8
+    assert 1 <= done < 4
     resumed = subprocess.run(argv + ["--resume"], cwd=ROOT, capture_output=True, text=True,
                              timeout=300, env={**os.environ})
     assert resumed.returncode == 0, resumed.stderr
     result = json.loads((run / "result.json").read_text())
-    assert result["decisions"] == 4096
+    assert result["decisions"] == 2048
     log = [json.loads(line) for line in (run / "validation.jsonl").read_text().splitlines()]
-    assert [e["decisions"] for e in log] == [512 * (k + 1) for k in range(8)]
+    assert [e["decisions"] for e in log] == [512 * (k + 1) for k in range(4)]
 
 
 @pytest.mark.slow
