@@ -50,7 +50,7 @@ from puma_env.layout import (OUT_ACTUATOR, OUT_APPLIED, OUT_COMMAND, OUT_DELIVER
                              P_NUM_FAULTS, P_NUM_KNOTS, P_NUM_SENSOR_FAULTS, P_NUM_SINES,
                              P_NUM_STEPS, P_Q0, P_RESOLUTION, P_T_FINAL, P_TRAVEL, P_WEIGHTS,
                              S_HELD, S_LAST, S_RATE, S_SIZE, S_STUCK, SINE_AMPLITUDE,
-                             SINE_FREQUENCY, SINE_HALF_STEP, SINE_JOINT, SINE_PHASE, SINE_SIZE,
+                             SINE_FREQUENCY, SINE_HALF_STEP, SINE_JOINT, SINE_PHASE,
                              SINE_STEP, ST_HELD, ST_LOCKED, ST_MEMORY, ST_TORQUE, ST_WORK, ST_X,
                              W_DISTURBANCE_MID, W_SIZE, W_TORQUE_COST)
 from puma_env.observation import MAX_JOINT_ANGLE, MAX_JOINT_RATE
@@ -256,7 +256,7 @@ def measure(out, i, params, sensor_faults, x, step, time, memory, delay, startin
     into ``out[OUT_READING:+6, i]``; then the delay line, whose output plus the Gaussian noise
     goes to the measured entries of the observation ``out[OUT_OBS:+6, i]`` (not yet clipped).
     ``starting``: the reset's measurement, which fills the delay line and starts the rate
-    filter at rest. Arms with ideal sensors read the true state instead (:func:`_commit`).
+    filter at rest. Arms with ideal sensors read the true state instead (:func:`_store_state`).
     """
     dt = params[P_DT, i]
     beta = params[P_FILTER_GAIN, i]
@@ -463,9 +463,9 @@ def observe_rows(start, stop, params, x, steps, out, bounds, work):
 
 
 # --- passes over arms start <= i < stop (at most CHUNK) ----------------------------------------
-# Tile rows of the disturbance: the step's start time, one sinusoid's fields, the sums at t,
-# t + dt/2 and t + dt.
-_T_TIME, _T_SINE, _T_SUMS = 0, 1, 1 + SINE_SIZE
+# Tile rows of the disturbance: the step's start time and the sums at t, t + dt/2 and t + dt
+# (the sinusoids' fields are read from their table in place).
+_T_TIME, _T_SUMS = 0, 1
 _DISTURBANCE_ROWS = _T_SUMS + 9
 
 
