@@ -377,6 +377,30 @@ def test_the_numpy_actor_is_sb3s_deterministic_action(rl, tiny_model, algo, tmp_
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.parametrize("squash", [False, True])
+def test_a_gsde_ppo_actor_exports_its_mean_and_a_squashed_one_is_refused(rl, squash, tmp_path):
+    """gSDE (the zoo's PPO setting for robot arms) explores with state-dependent noise; its
+    deterministic action is the Gaussian mean, which the export evaluates (here with ReLU)."""
+    spec = AgentSpec("ppo", "ctc", None, control_dt=0.01, action_limit=None)
+    envs = make_training_env(spec, n_envs=1, scenario=SCENARIOS[0])
+    kwargs = tiny_kwargs("ppo")
+    kwargs["policy_kwargs"].update(activation_fn=rl.common.torch_layers.nn.ReLU,
+                                   squash_output=squash, log_std_init=-2.0)
+    model = algorithm_class("ppo")(env=envs, seed=0, device="cpu", use_sde=True, **kwargs)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    if squash:
+        with pytest.raises(ValueError, match="squash_output"):
+            export_actor(path, model)
+        return
+    actor = NumpyActor(export_actor(path, model))
+    features = np.random.default_rng(3).uniform(-FEATURE_CLIP, FEATURE_CLIP, size=(
+        300, actor.input_size)).astype(np.float32)
+    expected = model.predict(features, deterministic=True)[0]
+    assert np.abs(expected).max() > 0.1 and not actor.squash
+    np.testing.assert_allclose(actor.predict(features)[0], expected, rtol=0, atol=1e-6)
+
+
 def test_a_stale_or_missing_export_falls_back_to_torch_or_raises(rl, tiny_model, tmp_path):
     path = tiny_model(RESIDUAL)
     for suffix in (".zip", ".json"):

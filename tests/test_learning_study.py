@@ -8,20 +8,41 @@ from pathlib import Path
 
 import pytest
 
-from evaluate.reporting.learning import curves_figure, study_markdown
+from evaluate.reporting.learning import (curves_figure, hyperparameter_markdown,
+                                         profiles_figure, study_markdown)
 from evaluate.studies import learning
 from evaluate.studies.training import TrainingConfig, run_directory
 
 
-def test_the_design_gives_every_configuration_its_seeds_and_one_budget():
-    runs = learning.configurations()
-    counts = {}
+@pytest.mark.parametrize("design, counts", [
+    (learning.FTC_V1, {"sac-pid_smc-tuned": 10, "ppo-pid_smc-tuned": 10, "sac-ctc": 5,
+                       "ppo-ctc": 5, "sac-direct": 5, "ppo-direct": 5}),
+    (learning.FTC_V2, {"ppo-pid_smc-tuned-robust": 10, "ppo-aft2ftsmc-tuned-robust": 10,
+                       "ppo-ctc-tuned-real": 10, "ppo-direct": 10})], ids=["ftc-v1", "ftc-v2"])
+def test_the_design_gives_every_configuration_its_seeds_and_one_budget(design, counts):
+    runs = learning.configurations(design)
+    found = {}
     for c in runs:
-        counts[c.name] = counts.get(c.name, 0) + 1
-    assert counts == {"sac-pid_smc-tuned": 10, "ppo-pid_smc-tuned": 10, "sac-ctc": 5,
-                      "ppo-ctc": 5, "sac-direct": 5, "ppo-direct": 5}
-    assert {c.timesteps for c in runs} == {learning.BUDGET}
-    assert [c.seed for c in runs[:6]] == [0] * 6  # seed by seed: a cut study keeps balance
+        found[c.name] = found.get(c.name, 0) + 1
+    assert found == counts
+    assert {c.timesteps for c in runs} == {design.budget}
+    assert {c.conditions for c in runs} == {design.conditions}
+    assert [c.seed for c in runs[:len(counts)]] == [0] * len(counts)  # a cut study keeps balance
+    for c in runs:  # the learning curve's budgets end at the run's own
+        assert c.milestones == (() if not design.milestones else (*design.milestones[:-1],
+                                                                   design.budget))
+
+
+def test_the_hyperparameter_pass_trains_on_seeds_no_study_run_has():
+    """The pass chooses on validation with runs of its own: no seed of the study's runs."""
+    passed = learning.configurations(learning.HYPERPARAMETER_PASS)
+    study = learning.configurations(learning.FTC_V2)
+    assert {c.seed for c in passed}.isdisjoint({c.seed for c in study})
+    assert {c.conditions for c in passed} == {"real-arm"}
+    chosen = learning.with_chosen_hyperparameters(learning.FTC_V2, "zoo-reacher-bullet")
+    assert learning.configurations(chosen)[0].hyperparams["learning_rate"] == 3e-5
+    with pytest.raises(ValueError, match="no hyperparameter candidate 'zoo'"):
+        learning.with_chosen_hyperparameters(learning.FTC_V2, "zoo")
 
 
 def _result(config: TrainingConfig, validation: list[float]) -> dict:
@@ -90,6 +111,25 @@ def test_the_report_and_its_figure(synthetic, tmp_path):
     assert "| ppo-ctc | 3 | 1.097" in text and "| ctc (default) | 1.414 | 0.50" in text
     curves_figure(analysis).savefig(tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 10_000
+    profile = analysis["ppo-ctc"]["profile"]
+    # every seed: family a at half CTC's, b at 1.5 times: at or below 1 on one family in two
+    at_one = profile["thresholds"].index(1.0)
+    assert profile["fraction"][at_one] == 0.5 and profile["fraction"][0] == 0.0
+    assert profile["fraction"][-1] == 1.0
+    profiles_figure(analysis).savefig(tmp_path / "profiles.png")
+    assert (tmp_path / "profiles.png").stat().st_size > 10_000
+
+
+def test_the_hyperparameter_pass_report_names_the_choice():
+    summary = {"design": {"budget": 300000, "conditions": "real-arm", "seeds": [100, 101],
+                          "validation_count": 16},
+               "candidates": {"a": {"validation_scores": [0.03, 0.031], "validation_iqm": 0.0305,
+                                    "wall_time_s": [90.0, 95.0]},
+                              "b": {"validation_scores": [0.02, 0.04], "validation_iqm": 0.0283,
+                                    "wall_time_s": [300.0, 310.0]}}, "chosen": "b"}
+    text = hyperparameter_markdown(summary)
+    assert "| b | 0.02, 0.04 | 0.0283 | 300, 310 | yes |" in text
+    assert "| a | 0.03, 0.031 | 0.0305 | 90, 95 |  |" in text
 
 
 def test_the_shipped_run_is_chosen_on_validation_alone(synthetic):

@@ -166,3 +166,52 @@ def test_a_validation_interrupted_is_done_on_resume(tmp_path, monkeypatch):
     monkeypatch.setattr(training, "validation_score", real)
     result = train_run(config, tmp_path, resume=True)
     assert [e["decisions"] for e in result["validation"]] == [256, 512, 768, 1024]
+
+
+def test_a_checkpoint_of_other_code_is_refused_and_restart_starts_again(tmp_path, monkeypatch):
+    """A resume across a code change would train one run with two codes: refused, naming the
+    way out; --restart discards the unfinished run and trains it from the start."""
+    from evaluate.running.workers import StudyInterrupted
+    from evaluate.studies import training
+
+    def interrupted(*args, **kwargs):
+        raise StudyInterrupted(signal.SIGINT, [None])
+
+    real = training.validation_score
+    monkeypatch.setattr(training, "validation_score", interrupted)
+    with pytest.raises(training.TrainingInterrupted):
+        train_run(tiny(), tmp_path)
+    monkeypatch.setattr(training, "validation_score", real)
+    monkeypatch.setattr(training, "code_digest", lambda: "f" * 64)
+    with pytest.raises(ValueError, match="made by other code.*--restart"):
+        train_run(tiny(), tmp_path, resume=True)
+    result = train_run(tiny(), tmp_path, restart=True)
+    assert [e["decisions"] for e in result["validation"]] == [256, 512]
+    assert result["code_digest"] == "f" * 64
+
+
+def test_a_run_held_by_another_process_is_refused(tmp_path):
+    from evaluate.running.journal import OutputError, held
+    from evaluate.studies.training import TRAINING_LOCK
+
+    with held(tmp_path, TRAINING_LOCK):
+        with pytest.raises(OutputError, match="in use by another run"):
+            train_run(tiny(), tmp_path)
+    assert not (tmp_path / "config.json").exists()  # refused before it wrote anything
+
+
+def test_milestones_keep_the_model_selected_so_far(tmp_path):
+    """A milestone between two validations is validated too; what it keeps is the model
+    selected up to it (the learning curve against budget), the last one the run's choice."""
+    result = train_run(tiny(timesteps=768, milestones=(128, 768)), tmp_path)
+    log = result["validation"]
+    assert [e["decisions"] for e in log] == [128, 256, 512, 768]
+    assert (tmp_path / "budget-128.json").is_file()
+    first = json.loads((tmp_path / "budget-128.json").read_text())
+    assert first["training"]["decisions"] == 128
+    kept = json.loads((tmp_path / "budget-768.json").read_text())
+    assert kept["training"]["decisions"] == result["selected_decisions"]
+    assert (tmp_path / "budget-768.actor.npz").read_bytes() == \
+        (tmp_path / "selected.actor.npz").read_bytes()
+    with pytest.raises(ValueError, match="milestones must be multiples of n_envs"):
+        tiny(milestones=(130,))

@@ -1,14 +1,19 @@
-"""Run (or continue) the RL study of docs/rl.md and write its results: the runs, their ftc-v1
-scores, the tables between the ``<!-- rl-study:begin -->`` and ``<!-- rl-study:end -->``
-markers of docs/rl.md and the learning-curve figure.
+"""Run (or continue) an RL study of docs/rl.md and write its results: the runs, their suite
+scores, the tables between the study's markers in docs/rl.md and its learning-curve figure.
 
-The runs live in ``docs/results/rl/runs/<configuration>/seed-<k>/`` (a finished run keeps its
-result, validation log, selected model's metadata and numpy actor; its checkpoints are
-deleted), so a later session continues the study where this one stopped and never redoes a
-finished run. Usage, from the repository root::
+Two studies (:data:`evaluate.studies.learning.STUDIES`): ``ftc-v1``, the first, small one on
+the ideal plant (``<!-- rl-study:begin -->``), and ``ftc-v2``, PPO at a million decisions on
+the real arm (``<!-- rl-study-v2:begin -->``), whose PPO hyperparameters come first from one
+pass over two candidates on validation (``docs/results/rl-v2/hyperparameters.json``).
 
-    python tools/update_rl_study.py                      # train what is missing, score, write
-    python tools/update_rl_study.py --workers 2          # two runs at a time (Dask LocalCluster)
+The runs live in ``docs/results/<rl or rl-v2>/runs/<configuration>/seed-<k>/`` (a finished
+run keeps its result, validation log, selected model's metadata and numpy actor, and those
+of its milestones; its checkpoints are deleted), so a later session continues the study where
+this one stopped and never redoes a finished run. Usage, from the repository root::
+
+    python tools/update_rl_study.py                      # ftc-v1: train what is missing, write
+    python tools/update_rl_study.py --study ftc-v2 --workers 2   # two runs at a time (Dask)
+    python tools/update_rl_study.py --study ftc-v2 --train-only  # train, write nothing else
     python tools/update_rl_study.py --finished-only      # score and write the finished runs only
     python tools/update_rl_study.py --finished-only --ship   # and ship the validation-chosen run
     python tools/update_rl_study.py --figure-only        # redraw the figure from study.json
@@ -24,44 +29,94 @@ import argparse
 import json
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's packages, whatever else is installed
 
-from evaluate.reporting.learning import curves_figure, study_markdown  # noqa: E402
+from evaluate.reporting.learning import (curves_figure, hyperparameter_markdown,  # noqa: E402
+                                         profiles_figure, study_markdown)
 from evaluate.reporting.style import DPI  # noqa: E402
 from evaluate.running.executors import open_executor  # noqa: E402
 from evaluate.running.journal import machine  # noqa: E402
 from evaluate.studies import fingerprints, learning, provenance  # noqa: E402
 from evaluate.studies.training import TrainingConfig, run_directory  # noqa: E402
 
-RUNS = ROOT / "docs" / "results" / "rl" / "runs"
-KEPT = ROOT / "docs" / "results" / "rl" / "study.json"
-FIGURE = ROOT / "docs" / "figures" / "rl_learning_curves.png"
 MODELS = ROOT / "agents" / "models"
 LABELS = {"sac": "SAC", "ppo": "PPO", "td3": "TD3", "pid_smc": "PID-SMC", "ctc": "CTC",
           "pid": "PID", "nftsmc": "NFTSMC", "aft2ftsmc": "AFT2FTSMC"}
 DOC = ROOT / "docs" / "rl.md"
 
 
-def finished_results() -> list[dict]:
+@dataclass(frozen=True)
+class StudyFiles:
+    """Where a study keeps its runs and writes its results."""
+
+    runs: Path
+    kept: Path
+    figure: Path
+    block: str
+    hyperparameters: Path | None = None
+    profiles: Path | None = None
+
+
+FILES = {"ftc-v1": StudyFiles(ROOT / "docs/results/rl/runs", ROOT / "docs/results/rl/study.json",
+                              ROOT / "docs/figures/rl_learning_curves.png", "rl-study"),
+         "ftc-v2": StudyFiles(ROOT / "docs/results/rl-v2/runs",
+                              ROOT / "docs/results/rl-v2/study.json",
+                              ROOT / "docs/figures/rl_v2_learning_curves.png", "rl-study-v2",
+                              ROOT / "docs/results/rl-v2/hyperparameters",
+                              ROOT / "docs/figures/rl_v2_profiles.png")}
+
+
+def finished_results(design: learning.StudyDesign, files: StudyFiles) -> list[dict]:
     """The results of the study's runs that have finished, in the study's order."""
     results = []
-    for config in learning.configurations():
-        path = run_directory(RUNS, config) / "result.json"
+    for config in learning.configurations(design):
+        path = run_directory(files.runs, config) / "result.json"
         if path.is_file():
             results.append(json.loads(path.read_text()))
     return results
 
 
-def ship(result: dict) -> str:
+def write_block(name: str, content: str) -> None:
+    """Replace the block ``<!-- name:begin -->`` ... ``<!-- name:end -->`` of docs/rl.md."""
+    text = DOC.read_text()
+    new, count = re.subn(rf"<!-- {name}:begin -->.*?<!-- {name}:end -->",
+                         lambda _: f"<!-- {name}:begin -->\n{content}<!-- {name}:end -->",
+                         text, flags=re.DOTALL)
+    if count != 1:
+        raise SystemExit(f"{DOC} has no <!-- {name}:begin --> ... :end --> block")
+    DOC.write_text(new)
+
+
+def chosen_design(design: learning.StudyDesign, files: StudyFiles,
+                  executor: Any) -> learning.StudyDesign:
+    """The design with the hyperparameter pass's choice (running what is missing of it)."""
+    if files.hyperparameters is None:
+        return design
+    summary = learning.hyperparameter_pass(files.hyperparameters, executor=executor,
+                                           progress=executor is None)
+    path = files.hyperparameters.with_suffix(".json")
+    path.write_text(json.dumps(summary, indent=2) + "\n")
+    write_block("rl-hyperparameters", f"Generated by `python tools/update_rl_study.py --study "
+                f"ftc-v2` into [{path.relative_to(ROOT)}]({path.relative_to(ROOT / 'docs')})."
+                f"\n\n" + hyperparameter_markdown(summary))
+    scores = ", ".join(f"{name} {candidate['validation_iqm']:.5g}"
+                       for name, candidate in summary["candidates"].items())
+    print(f"hyperparameter pass: {summary['chosen']} chosen on validation ({scores})")
+    return learning.with_chosen_hyperparameters(design, summary["chosen"])
+
+
+def ship(result: dict, files: StudyFiles) -> str:
     """Copy a run's selected model into agents/models/ as a registered policy; its name."""
     config = result["config"]
     name = f"rl-{config['algo']}-{config['base'] or 'direct'}"
     label = LABELS[config["algo"]] + (f"+{LABELS.get(config['base'], config['base'])}"
                                       if config["base"] else " (direct)")
-    run = run_directory(RUNS, TrainingConfig.from_dict(config))
+    run = run_directory(files.runs, TrainingConfig.from_dict(config))
     metadata = json.loads((run / "selected.json").read_text())
     metadata["register_as"] = {"name": name, "label": label}
     metadata["shipped_from"] = {"run": str(run.relative_to(ROOT)), "seed": config["seed"],
@@ -74,57 +129,70 @@ def ship(result: dict) -> str:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--study", choices=sorted(learning.STUDIES), default="ftc-v1")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--finished-only", action="store_true")
+    parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--ship", action="store_true")
     parser.add_argument("--figure-only", action="store_true")
     args = parser.parse_args(argv)
+    design, files = learning.STUDIES[args.study], FILES[args.study]
     if args.figure_only:
-        curves_figure(json.loads(KEPT.read_text())["configurations"]).savefig(FIGURE, dpi=DPI)
-        print(f"wrote {FIGURE.relative_to(ROOT)} from {KEPT.relative_to(ROOT)}")
+        curves_figure(json.loads(files.kept.read_text())["configurations"]).savefig(
+            files.figure, dpi=DPI)
+        print(f"wrote {files.figure.relative_to(ROOT)} from {files.kept.relative_to(ROOT)}")
         return 0
-    if not args.finished_only:
-        kind = "local" if args.workers == 1 else "dask-local"
-        with open_executor(kind, None, args.workers, "update_rl_study") as executor:
-            learning.run_study(RUNS, executor=executor, progress=executor is None)
-    results = finished_results()
+    kind = "local" if args.workers == 1 else "dask-local"
+    with open_executor(kind, None, args.workers, "update_rl_study") as executor:
+        if files.hyperparameters is not None and args.finished_only:
+            summary = json.loads(files.hyperparameters.with_suffix(".json").read_text())
+            design = learning.with_chosen_hyperparameters(design, summary["chosen"])
+        else:
+            design = chosen_design(design, files, executor)
+        if not args.finished_only:
+            learning.run_study(files.runs, design, executor=executor,
+                               progress=executor is None)
+    if args.train_only:
+        return 0
+    results = finished_results(design, files)
     if not results:
         raise SystemExit("no finished run to report")
     if args.ship:
-        print(f"shipped {ship(dict(learning.shipped_choice(results)))} to {MODELS}")
-    scores = learning.suite_scores(RUNS, results, workers=1)
-    analysis = learning.analyse(results, scores)
-    KEPT.parent.mkdir(parents=True, exist_ok=True)
-    KEPT.write_text(json.dumps({"suite": scores["suite"], "suite_checksum": scores["checksum"],
-                                "budget_decisions": learning.BUDGET, "machine": machine(),
-                                "runs_finished": len(results),
-                                "runs_planned": len(learning.configurations()),
-                                "configurations": analysis}, indent=2) + "\n")
-    curves_figure(analysis).savefig(FIGURE, dpi=DPI)
-    block = (f"Generated by `python tools/update_rl_study.py` from "
-             f"[docs/results/rl/study.json](results/rl/study.json): {len(results)} of "
-             f"{len(learning.configurations())} planned runs finished, {learning.BUDGET} "
-             f"decisions each, on {machine()}.\n\n" + study_markdown(analysis))
-    text = DOC.read_text()
-    new, count = re.subn(r"<!-- rl-study:begin -->.*?<!-- rl-study:end -->",
-                         lambda _: f"<!-- rl-study:begin -->\n{block}<!-- rl-study:end -->",
-                         text, flags=re.DOTALL)
-    if count != 1:
-        raise SystemExit(f"{DOC} has no <!-- rl-study:begin --> ... :end --> block")
-    DOC.write_text(new)
+        print(f"shipped {ship(dict(learning.shipped_choice(results)), files)} to {MODELS}")
+    scores = learning.suite_scores(files.runs, results, design, workers=1)
+    analysis = learning.analyse(results, scores, design)
+    planned = len(learning.configurations(design))
+    files.kept.parent.mkdir(parents=True, exist_ok=True)
+    files.kept.write_text(json.dumps({
+        "suite": scores["suite"], "suite_checksum": scores["checksum"],
+        "budget_decisions": design.budget, "machine": machine(), "runs_finished": len(results),
+        "runs_planned": planned, "configurations": analysis}, indent=2) + "\n")
+    curves_figure(analysis).savefig(files.figure, dpi=DPI)
+    figures = [files.figure]
+    if files.profiles is not None:
+        profiles_figure(analysis).savefig(files.profiles, dpi=DPI)
+        figures.append(files.profiles)
+    kept = files.kept.relative_to(ROOT)
+    command = "python tools/update_rl_study.py" + (
+        "" if args.study == "ftc-v1" else f" --study {args.study}")
+    block = (f"Generated by `{command}` from [{kept}]({kept.relative_to('docs')}): "
+             f"{len(results)} of {planned} planned runs finished, {design.budget} "
+             f"decisions each, on {machine()}.\n\n" + study_markdown(analysis, design.suite))
+    write_block(files.block, block)
     shipped = sorted(p.stem for p in MODELS.glob("*.json")
                      if json.loads(p.read_text()).get("register_as"))
     bases = {fingerprints.closed_loop(c["config"]["base"]) if c["config"]["base"]
-             else fingerprints.closed_loop(*learning.BEST_LAW) for c in analysis.values()}
+             else fingerprints.closed_loop(*design.best_law) for c in analysis.values()}
     provenance.record(
-        "rl-study", command="python tools/update_rl_study.py --finished-only",
+        files.block, command=f"{command} --finished-only",
         components=[*bases, *(fingerprints.closed_loop(json.loads(
             (MODELS / f"{m}.json").read_text())["register_as"]["name"]) for m in shipped),
-                    f"suite:{learning.SUITE}", "statistics", "sampler"],
-        files=[str(p.relative_to(ROOT)) for p in (KEPT, FIGURE)]
+                    f"suite:{design.suite}", "statistics", "sampler"],
+        files=[str(p.relative_to(ROOT)) for p in (files.kept, *figures)]
         + [f"agents/models/{m}{ext}" for m in shipped for ext in (".json", ".actor.npz")],
-        blocks=["docs/rl.md#rl-study"])
-    print(f"wrote {DOC.relative_to(ROOT)}, {KEPT.relative_to(ROOT)}, {FIGURE.relative_to(ROOT)}")
+        blocks=[f"docs/rl.md#{files.block}"])
+    print(f"wrote {DOC.relative_to(ROOT)}, {kept}, "
+          f"{', '.join(str(p.relative_to(ROOT)) for p in figures)}")
     return 0
 
 

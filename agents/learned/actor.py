@@ -75,7 +75,7 @@ def _actor_layers(agent: BaseAlgorithm) -> tuple[list[Any], Any, str, bool]:
     TD3) rather than clipped (PPO's Gaussian mean)."""
     import torch
     from stable_baselines3.common.distributions import (DiagGaussianDistribution,
-                                                        SquashedDiagGaussianDistribution)
+                                                        StateDependentNoiseDistribution)
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.torch_layers import FlattenExtractor
     from stable_baselines3.sac.policies import SACPolicy
@@ -99,10 +99,15 @@ def _actor_layers(agent: BaseAlgorithm) -> tuple[list[Any], Any, str, bool]:
         hidden = _linears(modules[:-2], activation_fn, "the actor's mu")
         output, squash = modules[-2], True
     elif isinstance(policy, ActorCriticPolicy):  # the mean of action_net(policy_net(x))
-        if type(policy.action_dist) is not DiagGaussianDistribution \
-                or isinstance(policy.action_dist, SquashedDiagGaussianDistribution):
-            raise ValueError(f"export_actor: only PPO's diagonal Gaussian policy is supported "
-                             f"(no gSDE), got {type(policy.action_dist).__name__}")
+        # gSDE (use_sde=True) explores with state-dependent noise; its mode is the same mean
+        # unless it squashes (squash_output=True, a tanh bijector), which is not supported.
+        dist = policy.action_dist
+        gaussian = type(dist) is DiagGaussianDistribution or (
+            type(dist) is StateDependentNoiseDistribution and dist.bijector is None)
+        if not gaussian:
+            raise ValueError(f"export_actor: only PPO's diagonal Gaussian policy (with or "
+                             f"without unsquashed gSDE) is supported, got {type(dist).__name__}"
+                             f"{' with squash_output' if hasattr(dist, 'bijector') else ''}")
         extractor, activation_fn = policy.pi_features_extractor, policy.activation_fn
         hidden = _linears(list(policy.mlp_extractor.policy_net), activation_fn,
                           "the policy's mlp_extractor.policy_net")

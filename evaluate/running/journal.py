@@ -24,7 +24,7 @@ import stat
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Self
 
@@ -35,7 +35,7 @@ from evaluate.running.journal_lines import not_regular, plugin_code, run_identit
 
 __all__ = ["JOURNAL", "LOCK_FILE", "MANIFEST_FILE", "RUN_FILE", "RUN_OUTPUTS",
            "VERSIONED_PACKAGES", "NotRegularError", "OutputError", "RunDirectory", "claim",
-           "git_commit", "machine", "record", "versions", "write_atomically"]
+           "git_commit", "held", "machine", "record", "versions", "write_atomically"]
 
 #: The claim of a run on its directory: the command and the identity of its tasks.
 RUN_FILE = "run.json"
@@ -172,8 +172,23 @@ def _same_file(path: Path, fd: int) -> bool:
     return (here.st_dev, here.st_ino) == (held.st_dev, held.st_ino)
 
 
-def _lock(out: Path) -> int:
-    """Hold :data:`LOCK_FILE` of ``out`` exclusively (its descriptor), or raise
+@contextlib.contextmanager
+def held(out: Path, name: str) -> Iterator[None]:
+    """Hold the lock file ``name`` of the directory ``out`` for the block, as a claimed run
+    directory holds :data:`LOCK_FILE` (:func:`_lock`: :class:`OutputError` naming the PID of
+    a process that holds it), and remove it after (a killed holder leaves it unlocked)."""
+    fd = _lock(out, name)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):  # removed or replaced meanwhile: not ours
+            if _same_file(out / name, fd):
+                (out / name).unlink()
+        os.close(fd)
+
+
+def _lock(out: Path, name: str = LOCK_FILE) -> int:
+    """Hold the lock file ``name`` of ``out`` exclusively (its descriptor), or raise
     :class:`OutputError` naming the PID of the process that holds it.
 
     The holder removes the file when it is done (:meth:`RunDirectory.close`), so the lock
@@ -181,16 +196,16 @@ def _lock(out: Path) -> int:
     then it is dropped and the file now at the path is locked instead, so two runs never
     both hold the directory.
     """
-    path = out / LOCK_FILE
+    path = out / name
     while True:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NONBLOCK, 0o644)
         except OSError as exc:
-            raise OutputError(f"--out {out}: {LOCK_FILE} cannot be opened as the run's lock "
+            raise OutputError(f"--out {out}: {name} cannot be opened as the run's lock "
                               f"({exc.strerror or exc}); remove it") from None
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             os.close(fd)
-            raise OutputError(f"--out {out}: {LOCK_FILE} is not a regular file; remove it")
+            raise OutputError(f"--out {out}: {name} is not a regular file; remove it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

@@ -3,7 +3,9 @@
 A configuration's results form a matrix of shape ``(runs, tasks)``: one score per seed and
 task (lower is better, as every cost here). The interquartile mean pools all runs and tasks;
 the probability of improvement of X over Y is the mean over tasks of P(X < Y) for a run of
-each; both get stratified bootstrap intervals, the runs resampled within each task. Agarwal,
+each; the performance profile is, at each threshold, the fraction of runs at or below it
+averaged over tasks; all get stratified bootstrap intervals, the runs resampled within each
+task. Agarwal,
 Schwarzer, Castro, Courville and Bellemare, "Deep reinforcement learning at the edge of the
 statistical precipice", NeurIPS 2021; the reasoning in ``docs/rl.md``.
 """
@@ -18,7 +20,8 @@ from numpy.typing import ArrayLike
 from evaluate.scoring.bootstrap import Interval, interquartile_mean
 from puma_env.typing import FloatArray
 
-__all__ = ["improvement_probability", "iqm_interval", "stratified_run_bootstrap"]
+__all__ = ["improvement_probability", "iqm_interval", "performance_profile",
+           "stratified_run_bootstrap"]
 
 
 def _runs_by_tasks(name: str, values: ArrayLike) -> FloatArray:
@@ -105,3 +108,35 @@ def improvement_probability(x: ArrayLike, y: ArrayLike, *, confidence: float = 0
     interval = stratified_run_bootstrap(_improvement, [a, b], confidence=confidence,
                                         n_resamples=n_resamples, seed=seed)
     return _improvement(a, b), interval
+
+
+def _profile_at(x: FloatArray, threshold: float) -> float:
+    return float(np.mean(x <= threshold))  # runs per task are equal: the mean over tasks
+
+
+def performance_profile(costs: ArrayLike, thresholds: ArrayLike, *, confidence: float = 0.95,
+                        n_resamples: int = 2000, seed: int = 0
+                        ) -> tuple[FloatArray, list[Interval]]:
+    """The performance profile of costs: at each threshold, the fraction of runs whose cost
+    is at or below it, averaged over tasks (Agarwal et al.'s run-score distribution, lower
+    being better here); with a stratified bootstrap interval at each threshold.
+
+    Parameters
+    ----------
+    costs : array_like, shape (runs, tasks)
+        For instance each run's family score over its base law's (a ratio: 1 is a tie).
+    thresholds : array_like, shape (m,)
+
+    Examples
+    --------
+    >>> fraction, _ = performance_profile([[0.5, 2.0], [1.0, 1.0]], [1.0])
+    >>> float(fraction[0])
+    0.75
+    """
+    x = _runs_by_tasks("costs", costs)
+    taus = np.asarray(thresholds, dtype=float).ravel()
+    fraction = np.array([_profile_at(x, t) for t in taus])
+    intervals = [stratified_run_bootstrap(lambda s, t=t: _profile_at(s, t), [x],
+                                          confidence=confidence, n_resamples=n_resamples,
+                                          seed=seed) for t in taus]
+    return fraction, intervals

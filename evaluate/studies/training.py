@@ -20,7 +20,7 @@ import platform
 import shutil
 import signal
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +29,8 @@ import numpy as np
 
 from evaluate.running.dispatch import run_tasks
 from evaluate.running.episode import EpisodeTask
+from evaluate.running.journal import held
+from evaluate.running.journal_lines import code_digest
 from evaluate.running.workers import StudyInterrupted
 from evaluate.scoring.cost import episode_cost, geometric_mean
 from evaluate.studies import montecarlo
@@ -36,9 +38,10 @@ from evaluate.studies.machine_spread import arithmetic
 from puma_env.episodes import scenarios
 from puma_env.episodes.scenario import PlantLimits, Scenario
 
-__all__ = ["LEARNED_CONTROLLER", "TRAINING_TAG", "VALIDATION_TAG", "TrainingConfig",
-           "TrainingInterrupted", "run_directory", "train_run", "training_env_seed",
-           "validation_episodes", "validation_score"]
+__all__ = ["CONDITIONS", "LEARNED_CONTROLLER", "TRAINING_LOCK", "TRAINING_TAG", "VALIDATION_TAG",
+           "TrainingConfig", "TrainingInterrupted", "milestone_path", "run_directory",
+           "scenario_sampler", "train_run", "training_env_seed", "validation_episodes",
+           "validation_score"]
 
 #: Entropy tags of the training and validation streams (``SeedSequence([tag, seed])``): no
 #: other study of the project seeds a stream with a list, so none can draw the same scenarios.
@@ -46,6 +49,24 @@ TRAINING_TAG, VALIDATION_TAG = 0x7075_6D61, 0x7661_6C69
 #: The registered factory of :class:`agents.learned.policy.LearnedPolicy`: with
 #: ``model_path=`` it replays any saved model (SAC, PPO or TD3); alone, the shipped SAC model.
 LEARNED_CONTROLLER = "sac"
+#: The lock a training run holds on its directory while it runs.
+TRAINING_LOCK = ".puma-train.lock"
+#: The plants a run trains and validates on, named as ``puma-tune``'s conditions: ``"ideal"``
+#: is PumaFaulty-v0's (the controllers' own model, 400 N m drives, exact joint readings),
+#: ``"real-arm"`` PumaFaulty-v1's, the plant of ftc-v2 (friction, the consensus parameter set,
+#: the real drives, measured joints: :func:`puma_env.episodes.scenarios.on_the_real_arm`).
+CONDITIONS = ("ideal", "real-arm")
+
+
+def scenario_sampler(conditions: str = "ideal") -> Callable[[np.random.Generator], Scenario]:
+    """The sampler ``rng -> Scenario`` of the training and validation episodes of a run on
+    ``conditions`` (:data:`CONDITIONS`): :func:`~puma_env.episodes.scenarios.randomized`, on
+    the real arm for ``"real-arm"`` (the sampler of ftc-v2's families, other seeds)."""
+    if conditions not in CONDITIONS:
+        raise ValueError(f"conditions must be one of {CONDITIONS}, got {conditions!r}")
+    if conditions == "real-arm":
+        return scenarios.on_the_real_arm(scenarios.randomized)
+    return scenarios.randomized
 
 
 def training_env_seed(seed: int) -> int:
@@ -53,10 +74,11 @@ def training_env_seed(seed: int) -> int:
     return int(np.random.SeedSequence([TRAINING_TAG, seed]).generate_state(1)[0])
 
 
-def validation_episodes(count: int) -> list[tuple[Scenario, int]]:
-    """The held-out validation set: ``count`` randomized episodes, the same for every run."""
+def validation_episodes(count: int, conditions: str = "ideal") -> list[tuple[Scenario, int]]:
+    """The held-out validation set: ``count`` randomized episodes on ``conditions``, the same
+    for every run (the real arm's are the ideal ones' draws, played on the real arm)."""
     seed = int(np.random.SeedSequence([VALIDATION_TAG]).generate_state(1)[0])
-    return montecarlo.sample_scenarios(seed, count)
+    return montecarlo.sample_scenarios(seed, count, sampler=scenario_sampler(conditions))
 
 
 @dataclass(frozen=True)
@@ -84,6 +106,12 @@ class TrainingConfig:
         Decisions between validations (and checkpoints).
     validation_count : int
         Episodes of the held-out validation set.
+    conditions : {"ideal", "real-arm"}
+        The plant of the training and validation episodes (:data:`CONDITIONS`).
+    milestones : tuple of int
+        Budgets (decisions) at which the run validates too and keeps the model selected so
+        far (:func:`milestone_path`): what validation would have shipped had the run stopped
+        there, for learning curves against budget.
     hyperparams : dict
         Overrides of :data:`agents.learned.spec.DEFAULT_HYPERPARAMS` for ``algo``.
     torch_threads : int
@@ -100,6 +128,8 @@ class TrainingConfig:
     history: int = 2
     validation_every: int = 10_000
     validation_count: int = 8
+    conditions: str = "ideal"
+    milestones: tuple[int, ...] = ()
     hyperparams: dict[str, Any] = field(default_factory=dict)
     torch_threads: int = 1
 
@@ -113,6 +143,14 @@ class TrainingConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        scenario_sampler(self.conditions)  # raises for an unknown name
+        object.__setattr__(self, "milestones", tuple(self.milestones))  # a JSON list too
+        for budget in self.milestones:
+            if (isinstance(budget, bool) or not isinstance(budget, int)
+                    or not 0 < budget <= self.timesteps or budget % self.n_envs):
+                raise ValueError(f"milestones must be multiples of n_envs ({self.n_envs}, "
+                                 f"the decisions of one vector step) up to timesteps "
+                                 f"({self.timesteps}), got {budget!r}")
 
     @property
     def name(self) -> str:
@@ -121,8 +159,8 @@ class TrainingConfig:
         return f"{self.algo}-{self.base or 'direct'}{gains}"
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-serialisable dictionary."""
-        return asdict(self)
+        """Plain JSON-serialisable dictionary (the milestones as a list, as JSON reads it)."""
+        return {**asdict(self), "milestones": list(self.milestones)}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainingConfig:
@@ -133,6 +171,12 @@ class TrainingConfig:
 def run_directory(out: Path, config: TrainingConfig) -> Path:
     """Where the run of ``config`` lives under ``out``: ``<name>/seed-<k>``."""
     return out / config.name / f"seed-{config.seed}"
+
+
+def milestone_path(run: Path, decisions: int) -> Path:
+    """The model a run had selected at the milestone ``decisions``, as a ``model_path``
+    (``budget-<decisions>.zip``: its ``.json`` metadata and ``.actor.npz`` are kept)."""
+    return run / f"budget-{decisions}.zip"
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -213,7 +257,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 
 def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bool = False,
-              progress: bool = False) -> dict[str, Any]:
+              restart: bool = False, progress: bool = False) -> dict[str, Any]:
     """Train, validate and select one run; returns its ``result.json`` content.
 
     Parameters
@@ -227,7 +271,11 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
         while it runs, and once finished ``result.json`` (the checkpoints are then deleted).
     resume : bool
         Continue the checkpoint in ``out``; without it a directory holding another run is
-        refused. A finished run is returned as it is, whatever ``resume``.
+        refused. A finished run is returned as it is, whatever ``resume``. A checkpoint made
+        by other code (:func:`evaluate.running.journal_lines.code_digest`) is refused: its
+        decisions so far were trained by that code.
+    restart : bool
+        Discard an unfinished run of ``config`` in ``out`` and start it again.
     progress : bool
         A progress bar of the decisions, with its ETA.
 
@@ -236,19 +284,41 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     TrainingInterrupted
         On SIGINT or SIGTERM, after the checkpoint is written.
     ValueError
-        If ``out`` holds another configuration, or a run without ``resume``.
+        If ``out`` holds another configuration, a run without ``resume``, or a checkpoint of
+        other code.
+    evaluate.running.journal.OutputError
+        If another process is training in ``out`` (it holds :data:`TRAINING_LOCK`).
     """
     out = Path(out)
     files = _files(out)
     if files["result"].is_file():
         return json.loads(files["result"].read_text())
-    if files["config"].is_file():
-        if TrainingConfig.from_dict(json.loads(files["config"].read_text())) != config:
-            raise ValueError(f"{out} holds a run of another configuration")
-        if not resume:
-            raise ValueError(f"{out} holds an unfinished run: continue it with --resume")
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(files["config"], config.to_dict())
+    with held(out, TRAINING_LOCK):
+        if files["result"].is_file():  # finished by the holder we waited for
+            return json.loads(files["result"].read_text())
+        if files["config"].is_file():
+            if TrainingConfig.from_dict(json.loads(files["config"].read_text())) != config:
+                raise ValueError(f"{out} holds a run of another configuration")
+            if restart:
+                _discard(out)
+            elif not resume:
+                raise ValueError(f"{out} holds an unfinished run: continue it with --resume, "
+                                 f"or start it again with --restart")
+        _write_json(files["config"], config.to_dict())
+        return _train(config, out, files, progress)
+
+
+def _discard(out: Path) -> None:
+    """Remove what an unfinished run wrote (its checkpoint, log, models kept so far)."""
+    for path in out.iterdir():
+        if path.name != TRAINING_LOCK and path.is_file():
+            path.unlink()
+
+
+def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
+           progress: bool) -> dict[str, Any]:
+    """:func:`train_run`'s work, in the directory it holds."""
 
     import stable_baselines3
     import torch
@@ -258,11 +328,19 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
 
     torch.set_num_threads(config.torch_threads)
     spec = _spec(config)
-    env = make_training_env(spec, n_envs=config.n_envs, scenario=scenarios.randomized,
+    env = make_training_env(spec, n_envs=config.n_envs,
+                            scenario=scenario_sampler(config.conditions),
                             seed=training_env_seed(config.seed))
     algorithm = getattr(stable_baselines3, config.algo.upper())
-    state: dict[str, Any] = {"elapsed": 0.0, "best": None}
+    state: dict[str, Any] = {"elapsed": 0.0, "best": None, "code": code_digest()}
     if files["checkpoint"].is_file():
+        made_by = json.loads(files["state"].read_text()).get("code")
+        if made_by != state["code"]:
+            env.close()
+            raise ValueError(f"{out}: its checkpoint was made by other code (digest "
+                             f"{str(made_by)[:12]}, now {state['code'][:12]}): the decisions "
+                             f"so far were trained by that code; start it again with "
+                             f"--restart")
         model = algorithm.load(files["checkpoint"], env=env, device="cpu")
         if files["buffer"].is_file():
             model.load_replay_buffer(files["buffer"])
@@ -277,7 +355,7 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     else:
         model = _new_model(algorithm, config, env, DEFAULT_HYPERPARAMS[config.algo])
         files["log"].write_text("")
-    episodes = validation_episodes(config.validation_count)
+    episodes = validation_episodes(config.validation_count, config.conditions)
     steps_per_decision = spec.steps_per_decision(env.get_attr("scenario")[0].dt)
     started = time.perf_counter() - state["elapsed"]
 
@@ -312,6 +390,10 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
             for suffix in (".zip", ".json", ".actor.npz"):
                 shutil.copyfile(candidate.with_name("candidate" + suffix),
                                 files["selected"].with_name("selected" + suffix))
+        if line["decisions"] in config.milestones:
+            kept = milestone_path(out, line["decisions"])
+            for suffix in (".json", ".actor.npz"):
+                shutil.copyfile(files["selected"].with_suffix(suffix), kept.with_suffix(suffix))
         checkpoint()
 
     callback = _callback(config, validate, progress, _last_validated(files["log"]))
@@ -340,6 +422,7 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
               "wall_time_s": round(time.perf_counter() - started, 1),
               "selected_decisions": best["decisions"], "validation_score": best["score"],
               "validation": log, "torch_threads": config.torch_threads,
+              "code_digest": state["code"],
               "versions": {"python": platform.python_version(),
                            "stable_baselines3": stable_baselines3.__version__,
                            "torch": torch.__version__, "numpy": np.__version__},
@@ -357,7 +440,8 @@ def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
     """A fresh SB3 model of ``config``. Off-policy algorithms take one gradient step per
     decision (``gradient_steps = n_envs`` unless ``hyperparams`` says otherwise), so the
     ratio of updates to data does not fall as arms are added; TD3 explores with Gaussian
-    action noise of :data:`agents.learned.spec.TD3_ACTION_NOISE_STD`."""
+    action noise of :data:`agents.learned.spec.TD3_ACTION_NOISE_STD`. A ``policy_kwargs``
+    ``activation_fn`` given by name (``"ReLU"``, as JSON holds it) is torch.nn's class."""
     from agents.learned.spec import TD3_ACTION_NOISE_STD
 
     kwargs = copy.deepcopy({**defaults, **config.hyperparams})  # SB3 edits its kwargs
@@ -369,6 +453,11 @@ def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
         sigma = float(config.hyperparams.get("action_noise", TD3_ACTION_NOISE_STD))
         kwargs.pop("action_noise", None)
         kwargs["action_noise"] = NormalActionNoise(np.zeros(3), np.full(3, sigma))
+    policy_kwargs = kwargs.get("policy_kwargs", {})
+    if isinstance(policy_kwargs.get("activation_fn"), str):  # JSON names torch's class
+        import torch
+
+        policy_kwargs["activation_fn"] = getattr(torch.nn, policy_kwargs["activation_fn"])
     policy = kwargs.pop("policy", "MlpPolicy")
     return algorithm(policy, env, seed=config.seed, device="cpu", verbose=0, **kwargs)
 
@@ -379,19 +468,26 @@ def _last_validated(log: Path) -> int:
     return json.loads(lines[-1])["decisions"] if lines else 0
 
 
+def _next_validation(config: TrainingConfig, decisions: int) -> int:
+    """The first validation after ``decisions``: the next multiple of ``validation_every``
+    or the next milestone, whichever comes first."""
+    every = config.validation_every
+    return min([(decisions // every + 1) * every,
+                *(m for m in config.milestones if m > decisions)])
+
+
 def _callback(config: TrainingConfig, validate: Any, progress: bool, validated: int) -> Any:
-    """SB3 callback: ``validate()`` every ``validation_every`` decisions, and
-    a tqdm bar of the decisions when ``progress``. ``validated`` is the last validation in
-    the log: a resumed run whose checkpoint stands past a validation it missed (interrupted
-    during it) does that one first."""
+    """SB3 callback: ``validate()`` every ``validation_every`` decisions and at each
+    milestone, and a tqdm bar of the decisions when ``progress``. ``validated`` is the last
+    validation in the log: a resumed run whose checkpoint stands past a validation it missed
+    (interrupted during it) does that one first."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Validation(BaseCallback):
         def _on_training_start(self) -> None:
-            every = config.validation_every
-            if (validated // every + 1) * every <= self.num_timesteps:
+            if _next_validation(config, validated) <= self.num_timesteps:
                 validate()
-            self.next = (self.num_timesteps // every + 1) * every
+            self.next = _next_validation(config, self.num_timesteps)
             self.bar = None
             if progress:
                 from tqdm import tqdm
@@ -404,7 +500,7 @@ def _callback(config: TrainingConfig, validate: Any, progress: bool, validated: 
                 self.bar.update(self.num_timesteps - self.bar.n)
             if self.num_timesteps >= self.next:
                 validate()
-                self.next += config.validation_every
+                self.next = _next_validation(config, self.num_timesteps)
             return True
 
         def _on_training_end(self) -> None:
