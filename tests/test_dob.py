@@ -57,3 +57,41 @@ def test_dob_has_gains_and_a_search_space_for_puma_tune():
     restarted.act(np.ones((2, 15)))
     restarted.reset_arms(np.array([True, False]))
     assert restarted.estimate[0].tolist() == [0.0, 0.0, 0.0]
+
+
+class _Glitch:
+    """A policy that sees one observation spiked (``index`` += ``size`` at step ``at``)."""
+
+    def __init__(self, policy, index: int, size: float, at: int = 5):
+        self.policy, self.index, self.size, self.at = policy, index, size, at
+        self.name = policy.name
+
+    def reset(self) -> None:
+        self.step = 0
+        self.policy.reset()
+
+    def act(self, obs):
+        obs = np.array(obs, dtype=float)
+        if self.step == self.at:
+            obs[self.index] += self.size
+        self.step += 1
+        return self.policy.act(obs)
+
+
+@pytest.mark.parametrize("index, size", [(0, 4 * np.pi), (3, 50.0)], ids=["angle", "rate"])
+def test_dob_forgets_a_one_step_sensor_glitch_in_closed_loop(index, size):
+    """One spiked reading (q1 + 4 pi, or q1' + 50 rad/s: the rate's quadratic Coriolis term
+    gives the observer a kick of about dt C^T q' q') is a real torque kick to the arm for one
+    step; the loop then forgets it: the torque is back to the clean run's within 1 % of the
+    kick after 0.4 s, and closer than at 0.1 s (measured: 0.016 and 0.44 N m of a 400 N m
+    kick, from 0.025 and 17 N m at 0.1 s).
+    (Replayed open loop, the motion cannot answer the changed torque: the observer then sees,
+    correctly, an unknown torque equal to minus its own change, and keeps it: docs/controllers.md.)"""
+    scenario = puma_env.nominal().replace(name="glitched", duration=0.45)
+    clean = run_episode(PumaFaultyEnv(scenario), DOB(), seed=0).torque_command
+    spiked = run_episode(PumaFaultyEnv(scenario), _Glitch(DOB(), index, size),
+                         seed=0).torque_command
+    gap = np.abs(spiked - clean).max(axis=1)
+    kick = gap[5:8].max()
+    assert kick > 300.0  # the glitch reached the drive
+    assert gap[405] < 0.01 * kick and gap[449] < gap[105]

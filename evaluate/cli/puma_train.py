@@ -25,8 +25,8 @@ from typing import Any
 
 from evaluate.running.executors import (ExecutorError, add_executor_options,
                                         check_executor_options, open_executor)
-from evaluate.studies.training import (TrainingConfig, TrainingInterrupted, run_directory,
-                                       train_run)
+from evaluate.studies.training import (CONDITIONS, TrainingConfig, TrainingInterrupted,
+                                       run_directory, train_run)
 
 __all__ = ["build_parser", "main", "parse_seeds"]
 
@@ -66,9 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arms of the training vector env (default: %(default)s)")
     parser.add_argument("--validation-every", type=int, default=defaults.validation_every,
                         help="decisions between validations (default: %(default)s)")
+    parser.add_argument("--conditions", choices=CONDITIONS, default=defaults.conditions,
+                        help="the plant of training and validation: ideal (PumaFaulty-v0's) "
+                             "or real-arm (PumaFaulty-v1's, ftc-v2's) (default: %(default)s)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR")
     parser.add_argument("--resume", action="store_true",
                         help="continue the interrupted runs in --out; finished ones are kept")
+    parser.add_argument("--restart", action="store_true",
+                        help="train the unfinished runs in --out again from the start (a "
+                             "checkpoint of other code cannot be resumed); finished ones are "
+                             "kept")
     parser.add_argument("--workers", type=int, default=1,
                         help="processes of --executor dask-local (default: %(default)s)")
     add_executor_options(parser, "the training runs (one task per seed)")
@@ -95,7 +102,8 @@ def _configs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[
     try:
         configs = [TrainingConfig(algo=args.algo, base=base, base_gains=gains, seed=seed,
                                   timesteps=args.timesteps, n_envs=args.n_envs,
-                                  validation_every=args.validation_every)
+                                  validation_every=args.validation_every,
+                                  conditions=args.conditions)
                    for seed in args.seeds]
     except ValueError as exc:
         parser.error(str(exc))  # exits
@@ -136,11 +144,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open_executor(args.executor, args.scheduler, args.workers,
                            "puma-train") as executor:
             if executor is None:
-                results = [train_run(c, d, resume=args.resume, progress=not args.quiet)
-                           for c, d in jobs]
+                results = [train_run(c, d, resume=args.resume, restart=args.restart,
+                                     progress=not args.quiet) for c, d in jobs]
             else:
-                futures = [executor.submit(train_run, c, d, resume=args.resume)
-                           for c, d in jobs]
+                futures = [executor.submit(train_run, c, d, resume=args.resume,
+                                           restart=args.restart) for c, d in jobs]
                 results = [future.result() for future in futures]
     except TrainingInterrupted as stop:
         print(f"puma-train: {stop}; continue with --resume", file=sys.stderr)
