@@ -113,7 +113,9 @@ class Scenario:
     q_final : tuple of 3 float
         Final joint angles of the reference (rad), inside the joint ranges.
     t_final : float
-        Duration of the reference motion t_f (s), in [dt, 1e6].
+        Duration of the reference motion t_f (s), in [dt, 1e6]. It may exceed ``duration``:
+        the episode then ends during the motion, as a cut episode does
+        (:meth:`truncated`), and is refused only past the longest time a scenario may name.
     duration : float
         Episode length (s), from ``dt`` to 1e7 steps; it may exceed ``t_final`` (the reference
         then holds).
