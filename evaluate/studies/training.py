@@ -12,15 +12,13 @@ redone. The seed streams and why they cannot meet those of ``puma-tune`` or the 
 
 from __future__ import annotations
 
-import contextlib
-import copy
 import json
 import os
 import platform
 import shutil
 import signal
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,10 +31,10 @@ from evaluate.running.journal import held
 from evaluate.running.journal_lines import code_digest
 from evaluate.running.workers import StudyInterrupted
 from evaluate.scoring.cost import episode_cost, geometric_mean
-from evaluate.studies import montecarlo
+from evaluate.studies import montecarlo, training_model
 from evaluate.studies.machine_spread import arithmetic
 from puma_env.episodes import scenarios
-from puma_env.episodes.scenario import PlantLimits, Scenario
+from puma_env.episodes.scenario import Scenario
 
 __all__ = ["CONDITIONS", "LEARNED_CONTROLLER", "TRAINING_LOCK", "TRAINING_TAG", "VALIDATION_TAG",
            "TrainingConfig", "TrainingInterrupted", "milestone_path", "run_directory",
@@ -201,27 +199,6 @@ def _write_json(path: Path, content: Any) -> None:
     os.replace(partial, path)
 
 
-def _spec(config: TrainingConfig) -> Any:
-    from agents.learned.spec import AgentSpec
-
-    return AgentSpec(algo=config.algo, base=config.base, base_gains=config.base_gains,
-                     control_dt=config.control_dt, action_limit=None, history=config.history)
-
-
-def _save_model(model: Any, spec: Any, path: Path, training: Mapping[str, Any]) -> None:
-    """``path`` (the SB3 zip), its metadata ``.json`` and its numpy actor ``.actor.npz``. The
-    metadata records the base's gains by value too: a gain set re-tuned later does not
-    silently change what the model was trained on."""
-    from agents.learned.actor import export_actor
-    from agents.learned.spec import write_metadata
-
-    model.save(path)
-    base = spec.make_base(PlantLimits())
-    write_metadata(path, spec, training=dict(training),
-                   base_gains_values=None if base is None else base.gains.to_dict())
-    export_actor(path, model)
-
-
 def validation_score(controller: str, policy_kwargs: Mapping[str, Any],
                      episodes: list[tuple[Scenario, int]]) -> dict[str, Any]:
     """A controller's validation score: the geometric mean of its episode costs on
@@ -237,23 +214,6 @@ def validation_score(controller: str, policy_kwargs: Mapping[str, Any],
         raise RuntimeError(f"validation of {controller} {dict(policy_kwargs)} failed: "
                            f"{errors[0]}")
     return {"score": geometric_mean(costs), "lost": sum(r.status != "ok" for r in results)}
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt in the main thread, so a run checkpoints on it too."""
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(signum)
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (a Dask worker's task): nothing to install
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bool = False,
@@ -327,7 +287,7 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
     from agents.learned.vec_env import make_training_env
 
     torch.set_num_threads(config.torch_threads)
-    spec = _spec(config)
+    spec = training_model.agent_spec(config)
     env = make_training_env(spec, n_envs=config.n_envs,
                             scenario=scenario_sampler(config.conditions),
                             seed=training_env_seed(config.seed))
@@ -353,7 +313,8 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
         scores = [json.loads(line)["score"] for line in kept]
         state["best"] = min(scores) if scores else None
     else:
-        model = _new_model(algorithm, config, env, DEFAULT_HYPERPARAMS[config.algo])
+        model = training_model.new_model(algorithm, config, env,
+                                         DEFAULT_HYPERPARAMS[config.algo])
         files["log"].write_text("")
     episodes = validation_episodes(config.validation_count, config.conditions)
     steps_per_decision = spec.steps_per_decision(env.get_attr("scenario")[0].dt)
@@ -378,7 +339,7 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
     def validate() -> None:
         candidate = out / "candidate.zip"
         training = {"decisions": int(model.num_timesteps), "config": config.to_dict()}
-        _save_model(model, spec, candidate, training)
+        training_model.save_model(model, spec, candidate, training)
         scored = validation_score(LEARNED_CONTROLLER, {"model_path": str(candidate)}, episodes)
         line = {"decisions": int(model.num_timesteps),
                 "simulation_steps": int(model.num_timesteps) * steps_per_decision,
@@ -396,14 +357,16 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
                 shutil.copyfile(files["selected"].with_suffix(suffix), kept.with_suffix(suffix))
         checkpoint()
 
-    callback = _callback(config, validate, progress, _last_validated(files["log"]))
+    callback = training_model.validation_callback(
+        config, validate, progress, training_model.last_validated(files["log"]))
     remaining = config.timesteps - int(model.num_timesteps)
     try:
-        with _sigterm_as_interrupt():
+        with training_model.sigterm_as_interrupt():
             if remaining > 0:
                 model.learn(total_timesteps=remaining, callback=callback,
                             reset_num_timesteps=not files["checkpoint"].is_file())
-            if _last_validated(files["log"]) < model.num_timesteps:  # the end's, or a missed one
+            # the end's validation, or one missed
+            if training_model.last_validated(files["log"]) < model.num_timesteps:
                 validate()
     except (KeyboardInterrupt, StudyInterrupted) as stop:  # the latter: during a validation
         checkpoint()
@@ -433,78 +396,3 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
     for suffix in (".zip", ".json", ".actor.npz"):
         out.joinpath("candidate" + suffix).unlink(missing_ok=True)
     return result
-
-
-def _new_model(algorithm: Any, config: TrainingConfig, env: Any,
-               defaults: Mapping[str, Any]) -> Any:
-    """A fresh SB3 model of ``config``. Off-policy algorithms take one gradient step per
-    decision (``gradient_steps = n_envs`` unless ``hyperparams`` says otherwise), so the
-    ratio of updates to data does not fall as arms are added; TD3 explores with Gaussian
-    action noise of :data:`agents.learned.spec.TD3_ACTION_NOISE_STD`. A ``policy_kwargs``
-    ``activation_fn`` given by name (``"ReLU"``, as JSON holds it) is torch.nn's class."""
-    from agents.learned.spec import TD3_ACTION_NOISE_STD
-
-    kwargs = copy.deepcopy({**defaults, **config.hyperparams})  # SB3 edits its kwargs
-    if config.algo in ("sac", "td3") and "gradient_steps" not in config.hyperparams:
-        kwargs["gradient_steps"] = config.n_envs * int(kwargs.get("train_freq", 1))
-    if config.algo == "td3":
-        from stable_baselines3.common.noise import NormalActionNoise
-
-        sigma = float(config.hyperparams.get("action_noise", TD3_ACTION_NOISE_STD))
-        kwargs.pop("action_noise", None)
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(3), np.full(3, sigma))
-    policy_kwargs = kwargs.get("policy_kwargs", {})
-    if isinstance(policy_kwargs.get("activation_fn"), str):  # JSON names torch's class
-        import torch
-
-        policy_kwargs["activation_fn"] = getattr(torch.nn, policy_kwargs["activation_fn"])
-    policy = kwargs.pop("policy", "MlpPolicy")
-    return algorithm(policy, env, seed=config.seed, device="cpu", verbose=0, **kwargs)
-
-
-def _last_validated(log: Path) -> int:
-    """The decisions of the last validation in the log (0 if none)."""
-    lines = log.read_text().splitlines()
-    return json.loads(lines[-1])["decisions"] if lines else 0
-
-
-def _next_validation(config: TrainingConfig, decisions: int) -> int:
-    """The first validation after ``decisions``: the next multiple of ``validation_every``
-    or the next milestone, whichever comes first."""
-    every = config.validation_every
-    return min([(decisions // every + 1) * every,
-                *(m for m in config.milestones if m > decisions)])
-
-
-def _callback(config: TrainingConfig, validate: Any, progress: bool, validated: int) -> Any:
-    """SB3 callback: ``validate()`` every ``validation_every`` decisions and at each
-    milestone, and a tqdm bar of the decisions when ``progress``. ``validated`` is the last
-    validation in the log: a resumed run whose checkpoint stands past a validation it missed
-    (interrupted during it) does that one first."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class Validation(BaseCallback):
-        def _on_training_start(self) -> None:
-            if _next_validation(config, validated) <= self.num_timesteps:
-                validate()
-            self.next = _next_validation(config, self.num_timesteps)
-            self.bar = None
-            if progress:
-                from tqdm import tqdm
-
-                self.bar = tqdm(total=config.timesteps, initial=self.num_timesteps,
-                                unit="decision", desc=f"{config.name} seed {config.seed}")
-
-        def _on_step(self) -> bool:
-            if self.bar is not None:
-                self.bar.update(self.num_timesteps - self.bar.n)
-            if self.num_timesteps >= self.next:
-                validate()
-                self.next = _next_validation(config, self.num_timesteps)
-            return True
-
-        def _on_training_end(self) -> None:
-            if self.bar is not None:
-                self.bar.close()
-
-    return Validation()
