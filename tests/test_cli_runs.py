@@ -76,10 +76,12 @@ def test_out_is_claimed_before_any_episode_runs(capsys, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_an_interrupted_study_writes_what_it_has_and_resume_finishes_it(tmp_path, sig, code):
+def test_an_interrupted_study_writes_what_it_has_and_resume_finishes_it(tmp_path, sig, code,
+                                                                      capsys):
     out = tmp_path / "study"
-    command = [sys.executable, "-m", "evaluate", "--controllers", "pid,ctc", "--episodes", "12",
-               "--duration", "2", "--workers", "2", "--format", "json", "--out", str(out)]
+    study = ["--controllers", "pid,ctc", "--episodes", "12", "--duration", "2", "--format",
+             "json"]
+    command = [sys.executable, "-m", "evaluate", *study, "--workers", "2", "--out", str(out)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)
     journal = out / "episodes.jsonl"
@@ -105,9 +107,11 @@ def test_an_interrupted_study_writes_what_it_has_and_resume_finishes_it(tmp_path
         return  # resuming is the same after either signal: checked once
     resumed = subprocess.run([*command, "--resume"], cwd=ROOT, capture_output=True, text=True,
                              timeout=600, check=True)
-    whole = subprocess.run([*command[:-1], str(tmp_path / "whole")], cwd=ROOT,
-                           capture_output=True, text=True, timeout=600, check=True)
-    assert json.loads(resumed.stdout) == json.loads(whole.stdout)
+    # the same study uninterrupted, in this process (the table is the same on any number of
+    # workers: test_runner.py)
+    capsys.readouterr()
+    assert puma_eval.main([*study, "--quiet", "--out", str(tmp_path / "whole")]) == 0
+    assert json.loads(resumed.stdout) == json.loads(capsys.readouterr().out)
     assert len(journal.read_text().splitlines()) == 24
 
 

@@ -92,7 +92,8 @@ def test_sigint_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     """Interrupted after its first validation, the run continues to its budget with --resume."""
     argv = [sys.executable, "-m", "evaluate.cli.puma_train", "--algo", "ppo", "--base", "pid",
             "--base-gains", "default", "--timesteps", "1024", "--n-envs", "4",
-            "--validation-every", "256", "--out", str(tmp_path), "--quiet"]
+            "--validation-every", "256", "--validation-episodes", "2", "--out", str(tmp_path),
+            "--quiet"]
     run = tmp_path / "ppo-pid" / "seed-0"
     process = subprocess.Popen(argv, cwd=ROOT, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -118,8 +119,9 @@ def test_the_seeds_run_as_tasks_on_a_dask_local_cluster(tmp_path, capsys):
     pytest.importorskip("distributed")
     status = puma_train.main(["--algo", "ppo", "--base", "pid", "--base-gains", "default",
                               "--seeds", "0-1", "--timesteps", "1024", "--n-envs", "4",
-                              "--validation-every", "256", "--out", str(tmp_path),
-                              "--executor", "dask-local", "--workers", "2", "--quiet"])
+                              "--validation-every", "1024", "--validation-episodes", "2",
+                              "--out", str(tmp_path), "--executor", "dask-local",
+                              "--workers", "2", "--quiet"])
     assert status == 0
     table = capsys.readouterr().out
     for seed in (0, 1):

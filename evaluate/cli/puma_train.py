@@ -66,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arms of the training vector env (default: %(default)s)")
     parser.add_argument("--validation-every", type=int, default=defaults.validation_every,
                         help="decisions between validations (default: %(default)s)")
+    parser.add_argument("--validation-episodes", type=int, default=defaults.validation_count,
+                        help="episodes of the held-out validation set (default: %(default)s)")
     parser.add_argument("--conditions", choices=CONDITIONS, default=defaults.conditions,
                         help="the plant of training and validation: ideal (PumaFaulty-v0's) "
                              "or real-arm (PumaFaulty-v1's, ftc-v2's) (default: %(default)s)")
@@ -103,6 +105,7 @@ def _configs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[
         configs = [TrainingConfig(algo=args.algo, base=base, base_gains=gains, seed=seed,
                                   timesteps=args.timesteps, n_envs=args.n_envs,
                                   validation_every=args.validation_every,
+                                  validation_count=args.validation_episodes,
                                   conditions=args.conditions)
                    for seed in args.seeds]
     except ValueError as exc:
