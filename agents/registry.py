@@ -11,7 +11,7 @@ import hashlib
 import importlib
 import importlib.util
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, TypeVar
 
@@ -22,9 +22,9 @@ from agents.policies import BatchedPolicy, is_batched
 from puma_env.episodes.scenario import PlantLimits
 from puma_env.plant.arm import ArmModel
 
-__all__ = ["Presentation", "available", "gains_class_of", "import_plugins", "in_group", "lookup",
-           "make", "plugin_files", "plugin_module_name", "plugin_of", "presentation", "register",
-           "registrar"]
+__all__ = ["Presentation", "available", "describe", "gains_class_of", "import_plugins",
+           "in_group", "lookup", "make", "plugin_files", "plugin_module_name", "plugin_of",
+           "presentation", "register", "registrar"]
 
 _REGISTRY: dict[str, Callable[..., Any]] = {}
 
@@ -151,6 +151,28 @@ class Presentation(NamedTuple):
     label: str
     color: str | None
     group: str
+
+
+def describe(name: str, gains: str, policy_kwargs: Mapping[str, Any] | None = None
+             ) -> tuple[str, str]:
+    """A row's label and gains caption: the controller's :attr:`~BatchedPolicy.label` and
+    ``gains``, unless its factory describes itself (a ``describe(gains, **policy_kwargs)``
+    classmethod: a learned policy names its algorithm, base law and base gains, which its
+    model file fixes whatever ``gains`` says).
+
+    Examples
+    --------
+    >>> import agents
+    >>> describe("pid_smc", "tuned")
+    ('PID-SMC', 'tuned')
+    >>> describe("rl-ppo-pid_smc", "default")
+    ('PPO+PID-SMC', 'base PID-SMC tuned, as trained')
+    """
+    factory = _REGISTRY.get(name)
+    own = getattr(factory, "describe", None)
+    if own is not None:
+        return own(gains, **dict(policy_kwargs or {}))
+    return presentation(name).label, gains
 
 
 def presentation(name: str) -> Presentation:

@@ -613,3 +613,15 @@ def test_numpy_and_torch_actors_score_the_paper_scenario_alike(rl):
                                atol=2e-4)
     np.testing.assert_allclose(_flat_metrics(episode.episode_metrics(numpy_run)),
                                _flat_metrics(episode.episode_metrics(torch_run)), rtol=1e-6)
+
+
+def test_a_learned_row_names_its_algorithm_base_and_base_gains(rl, tiny_model):
+    """A model run through the generic name (``sac`` with ``model_path=``) is not "SAC with
+    the default gains": its row says what it is, from its metadata."""
+    residual = AgentSpec("ppo", "pid_smc", "tuned", control_dt=0.01, action_limit=None)
+    path = tiny_model(residual)
+    assert agents.registry.describe("sac", "default", {"model_path": str(path)}) == (
+        "PPO+PID-SMC", "base PID-SMC tuned, as trained")
+    assert agents.registry.describe("sac", "default", {"model_path": str(tiny_model(DIRECT))}) \
+        == ("PPO (direct)", "no base (direct torque)")
+    assert agents.registry.describe("rl-ppo-pid_smc", "default")[0] == "PPO+PID-SMC"

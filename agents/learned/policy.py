@@ -105,6 +105,26 @@ class LearnedPolicy(BatchedPolicy):
                              f"spec gives {self.chain.features.size}")
         self.reset()
 
+    @classmethod
+    def describe(cls, gains: str, model_path: str | Path | None = None,
+                 **_: Any) -> tuple[str, str]:
+        """A row's label and gains caption (:func:`agents.registry.describe`): the model's
+        algorithm and base law (a registered model's own label when it is the model), and
+        its base's gains as trained; ``gains`` is not the model's (a learned policy has no
+        gain sets)."""
+        path = Path(model_path) if model_path is not None else cls.default_model_path
+        spec = AgentSpec.from_dict(read_metadata(path)["spec"])
+        from agents.registry import presentation
+
+        base = presentation(spec.base).label if spec.base else None
+        if model_path is None and cls.label != LearnedPolicy.label:
+            label = cls.label
+        else:
+            label = spec.algo.upper() + (f"+{base}" if base else " (direct)")
+        if base is None:
+            return label, "no base (direct torque)"
+        return label, f"base {base} {spec.base_gains or 'default'}, as trained"
+
     def _allocate(self, num_arms: int) -> None:
         self._count = np.zeros(num_arms, dtype=np.int64)
         self.chain.reset(num_arms)

@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from evaluate.reporting.cells import label, plural
+from agents.registry import describe
+from evaluate.reporting.cells import plural
 from evaluate.reporting.summary import competition_rank
 from evaluate.running.episode import EpisodeResult, EpisodeTask
 from evaluate.scoring import bootstrap, significance
@@ -218,9 +219,10 @@ def document(suite: Mapping[str, Any], rows: Sequence[Row], configs: Sequence[di
         own = results[r::len(rows)]
         lost = [res.status != "ok" for res in own]
         comparison = scores.comparisons[r]
+        shown, gains = describe(row.controller, row.gains, row.policy_kwargs)
         entries.append({
-            "rank": scores.rank[r], "controller": row.controller, "label": label(row.controller),
-            "gains": row.gains, "config": configs[r],
+            "rank": scores.rank[r], "controller": row.controller, "label": shown,
+            "gains": gains, "config": configs[r],
             "score": float(scores.score[r]), "ci_low": _number(scores.ci_low[r]),
             "ci_high": _number(scores.ci_high[r]), "ci_note": scores.ci_note[r],
             "lost": int(sum(lost)),
