@@ -25,7 +25,7 @@ MANIFEST = json.loads(provenance.MANIFEST.read_text(encoding="utf-8"))["results"
 #: Every result the project ships, by the name of its manifest entry.
 SHIPPED = {"results", "montecarlo", "montecarlo-1000", "leaderboard", "tuning-clean",
            "tuning-noisy", "tuning-robust", "tuning-pareto", "rl-study", "fdi",
-           "provenance-spread", "tuning-real", "leaderboard-ftc-v2"}
+           "provenance-spread", "tuning-real", "leaderboard-ftc-v2", "rl-study-v2"}
 
 
 def test_every_shipped_result_has_a_provenance_entry():
