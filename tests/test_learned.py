@@ -625,3 +625,14 @@ def test_a_learned_row_names_its_algorithm_base_and_base_gains(rl, tiny_model):
     assert agents.registry.describe("sac", "default", {"model_path": str(tiny_model(DIRECT))}) \
         == ("PPO (direct)", "no base (direct torque)")
     assert agents.registry.describe("rl-ppo-pid_smc", "default")[0] == "PPO+PID-SMC"
+    assert agents.registry.describe("sac", "default")[0] == "SAC"  # the registered model
+
+
+def test_puma_evals_row_of_a_model_file_names_what_it_is(rl, tiny_model, capsys):
+    from evaluate.cli import puma_eval
+
+    path = tiny_model(AgentSpec("ppo", "pid_smc", "tuned", control_dt=0.01, action_limit=None))
+    assert puma_eval.main(["--controllers", "pid", "--sac-model", str(path), "--duration",
+                           "0.05", "--format", "json", "--quiet"]) == 0
+    rows = json.loads(capsys.readouterr().out)["controllers"]
+    assert [row["label"] for row in rows] == ["PID", "PPO+PID-SMC"]

@@ -109,15 +109,15 @@ class LearnedPolicy(BatchedPolicy):
     def describe(cls, gains: str, model_path: str | Path | None = None,
                  **_: Any) -> tuple[str, str]:
         """A row's label and gains caption (:func:`agents.registry.describe`): the model's
-        algorithm and base law (a registered model's own label when it is the model), and
+        algorithm and base law (the registered label when it is the registered model), and
         its base's gains as trained; ``gains`` is not the model's (a learned policy has no
         gain sets)."""
-        path = Path(model_path) if model_path is not None else cls.default_model_path
-        spec = AgentSpec.from_dict(read_metadata(path)["spec"])
         from agents.registry import presentation
 
+        path = Path(model_path) if model_path is not None else cls.default_model_path
+        spec = AgentSpec.from_dict(read_metadata(path)["spec"])
         base = presentation(spec.base).label if spec.base else None
-        if model_path is None and cls.label != LearnedPolicy.label:
+        if path.resolve() == Path(cls.default_model_path).resolve():
             label = cls.label
         else:
             label = spec.algo.upper() + (f"+{base}" if base else " (direct)")

@@ -154,7 +154,7 @@ def not_computed(summaries: Sequence[ControllerSummary], metrics: Sequence[str])
         for name, c in zip(labels, cells):
             if c.ci_note and not c.partial:
                 by_reason.setdefault(c.ci_note, []).append(name)
-        lines += [f"{_percent(s.confidence)} CI of {label(s.controller)}, "
+        lines += [f"{_percent(s.confidence)} CI of {s.label}, "
                   f"{_where(columns, labels)}: {reason}" for reason, columns in by_reason.items()]
     friedman: dict[str, list[str]] = {}
     for name, c in zip(labels, (c for m in metrics for c in summaries[0].cells[m])):

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import rankdata
 
+from agents.registry import describe
 from evaluate.running.episode import EpisodeResult
 from evaluate.scoring.bootstrap import bootstrap_ci, interquartile_mean
 from evaluate.scoring.metrics import METRICS
@@ -144,6 +145,13 @@ class ControllerSummary:
     config: dict[str, Any]
     confidence: float = 0.95
     alpha: float = 0.05
+
+    @property
+    def label(self) -> str:
+        """The row's display name: the controller's label, or what a learned model given by
+        its file is (its algorithm and base law: :func:`agents.registry.describe`)."""
+        path = self.config.get("model_path")
+        return describe(self.controller, "", {} if path is None else {"model_path": path})[0]
 
     @property
     def status(self) -> str:

@@ -93,7 +93,7 @@ def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] =
         out += [legend(summaries), ""]
     for b, block in enumerate(blocks(metrics)):
         header = ["Controller", *(h for m in block for h in _metric_headers(m, n))]
-        rows = [[label(s.controller),
+        rows = [[s.label,
                  *(cell_text(c, spread, _MARKDOWN) for m in block for c in s.cells[m])]
                 for s in summaries]
         if b == 0:
@@ -111,10 +111,10 @@ def to_markdown(summaries: Sequence[ControllerSummary], metrics: Sequence[str] =
         out += ["Not computed:", *(f"- {line}" for line in missing), ""]
     out += [f"Ranks per joint (1 = best of {len(summaries)}), j1 / j2 / j3:", ""]
     header = ["Controller", *(METRICS[m].label for m in metrics), "Mean rank"]
-    rows = [[label(s.controller), *(" / ".join(str(c.rank) for c in s.cells[m]) for m in metrics),
+    rows = [[s.label, *(" / ".join(str(c.rank) for c in s.cells[m]) for m in metrics),
              f"{_mean_rank(s, metrics):.2f}"] for s in summaries]
     out.append(_markdown_grid(header, rows, "l" + "c" * len(metrics) + "r"))
-    notes = [f"- {label(s.controller)}: {'; '.join(s.notes)}" for s in summaries
+    notes = [f"- {s.label}: {'; '.join(s.notes)}" for s in summaries
              if s.notes and s.n_episodes > 1]
     if notes:
         out += ["", "Episodes that did not complete:", *notes]
@@ -179,7 +179,7 @@ def to_csv(summaries: Sequence[ControllerSummary],
         for m in metrics:
             for j, c in enumerate(s.cells[m]):
                 writer.writerow(map(_csv_value, [
-                    s.controller, label(s.controller), s.status, METRICS[m].label,
+                    s.controller, s.label, s.status, METRICS[m].label,
                     METRICS[m].unit, j + 1, c.mean, c.std, c.rank, c.episode_rank, c.best,
                     c.partial, s.n_episodes, s.n_ok, s.n_diverged, s.n_failed, s.confidence,
                     *(getattr(c, name) for name in STATISTICS)]))
@@ -200,7 +200,7 @@ def to_dict(summaries: Sequence[ControllerSummary], metrics: Sequence[str] = PAP
         "controllers": [
             {
                 "name": s.controller,
-                "label": label(s.controller),
+                "label": s.label,
                 "status": s.status,
                 "n_episodes": s.n_episodes,
                 "n_ok": s.n_ok,
@@ -269,12 +269,12 @@ def to_latex(summaries: Sequence[ControllerSummary], metrics: Sequence[str] = PA
         lines += [rf"Controller & {groups} \\", rules, rf"Joint & {joints} \\", r"\midrule"]
         for s in summaries:
             cells = " & ".join(cell_text(c, spread, _LATEX) for m in block for c in s.cells[m])
-            lines.append(rf"{_latex_escape(label(s.controller))} & {cells} \\")
+            lines.append(rf"{_latex_escape(s.label)} & {cells} \\")
         if spread:
             p_values = " & ".join(friedman_text(c) for m in block for c in summaries[0].cells[m])
             lines.append(rf"Friedman $p$ & {p_values} \\")
     lines.append(r"\bottomrule")
-    footnotes = [f"{label(s.controller)}: {s.status}" for s in summaries
+    footnotes = [f"{s.label}: {s.status}" for s in summaries
                  if s.status != "ok" and not s.status.endswith(" ok")]
     if spread:
         footnotes += [f"Not computed: {line}" for line in not_computed(summaries, metrics)]
@@ -332,7 +332,7 @@ def compare_paper(summaries: Sequence[ControllerSummary],
         header = ["Source", "Controller", *(h for m in block for h in _metric_headers(m, 3))]
         rows = [["paper", name, *(f"{v:g}" for m in block for v in values[m])]
                 for name, values in paper_table.TABLE1.items()]
-        rows += [["ours", label(s.controller),
+        rows += [["ours", s.label,
                   *(cell_text(c, has_spread(summaries), _PLAIN) for m in block
                     for c in s.cells[m])] for s in summaries]
         out += [_markdown_grid(header, rows, "ll" + "r" * 3 * len(block)), ""]
