@@ -156,6 +156,13 @@ def _warm_up_environments() -> list[dict[str, str]]:
     return [dict(os.environ)] + ([{**os.environ, **numba_settings}] if numba_settings else [])
 
 
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first (a stable sort: the rest keep their order): the workers start on
+    the longest ones and fill the end with short ones, instead of one worker finishing a
+    half-minute test alone while the other idles."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_setupnodes(config, specs):
     """In the xdist controller, before any worker starts: warm numba's on-disk cache once.
