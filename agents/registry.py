@@ -137,11 +137,11 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def in_group(group: str) -> list[str]:
-    """The registered names of a group (:attr:`BatchedPolicy.group`), in registration order:
-    the order of the rows of ``puma-eval``'s tables (``agents/__init__.py`` registers the
-    shipped controllers in the paper's order, a user's come after)."""
-    return [name for name in _REGISTRY if presentation(name).group == group]
+def in_group(*groups: str) -> list[str]:
+    """The registered names of the groups (:attr:`BatchedPolicy.group`), in registration
+    order: the order of the rows of ``puma-eval``'s tables (``agents/__init__.py`` registers
+    the shipped controllers in the paper's order, a user's come after)."""
+    return [name for name in _REGISTRY if presentation(name).group in groups]
 
 
 class Presentation(NamedTuple):

@@ -144,6 +144,8 @@ def results(path: str) -> Any:
 
 ALL_METRICS = ("iae", "ise", "iate", "isv")
 TRACKING = ("iae", "ise", "iate")
+#: The tracking columns as :func:`significant` names them, in :func:`cells` order.
+TRACKING_COLUMNS = tuple(f"{m} j{j}" for m in TRACKING for j in (1, 2, 3))
 
 
 def cells(table: str, controller: str, metrics: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -227,21 +229,23 @@ class Claim(NamedTuple):
     check: Callable[[], None]
 
 
-def paper_third() -> None:
-    assert order("table.json")[:3] == ["pid_smc", "pid", "aft2ftsmc"]
+def paper_fourth() -> None:
+    assert order("table.json")[:4] == ["dob", "pid_smc", "pid", "aft2ftsmc"]
 
 
 def paper_no_win() -> None:
     assert order("table.json")[0] != "aft2ftsmc"
     mine = cells("table.json", "aft2ftsmc", ALL_METRICS)
-    for rival in ("pid_smc", "pid"):
+    for rival in ("dob", "pid_smc", "pid"):
         beaten = sum(theirs["rank"] < ours["rank"]
                      for theirs, ours in zip(cells("table.json", rival, ALL_METRICS), mine))
         assert beaten >= len(mine) - 2, rival  # "almost every column"
+    assert all(c["rank"] == 1 for c in cells("table.json", "dob", TRACKING))
 
 
 def paper_ahead_of_ctc_nftsmc() -> None:
-    assert order("table.json").index("aft2ftsmc") == 2
+    assert order("table.json").index("aft2ftsmc") == 3
+    assert order("table.json")[-1] == "ctc_ff"
     mine = cells("table.json", "aft2ftsmc", TRACKING)
     for rival in ("ctc", "nftsmc"):
         assert all(ours["rank"] < theirs["rank"]
@@ -249,30 +253,47 @@ def paper_ahead_of_ctc_nftsmc() -> None:
 
 
 def montecarlo_winner() -> None:
-    assert order("table.json")[0] == "pid_smc"
-    assert order("montecarlo/table.json", TRACKING)[:3] == ["pid_smc", "aft2ftsmc", "pid"]
-    assert all(c["n_diverged"] == 0 for c in results("montecarlo/table.json")["controllers"])
+    assert order("table.json")[:2] == ["dob", "pid_smc"]
+    table = "montecarlo/table.json"
+    assert order(table)[:4] == ["dob", "pid_smc", "aft2ftsmc", "pid"]
+    assert [round(mean_rank(table, name), 2) for name in ("dob", "pid_smc")] == [1.58, 2.00]
+    assert all(c["n_diverged"] == 0 for c in results(table)["controllers"])
+
+
+def first_by_joint(table: str) -> None:
+    """PID-SMC first in the tracking columns of joints 1 and 2, DOB in those of joint 3."""
+    for name, joints in (("pid_smc", (1, 2)), ("dob", (3,))):
+        firsts = {column for column, c in zip(TRACKING_COLUMNS, cells(table, name, TRACKING))
+                  if c["rank"] == 1}
+        assert firsts == {column for column in TRACKING_COLUMNS
+                          if int(column[-1]) in joints}, name
 
 
 def montecarlo_columns() -> None:
     table = "montecarlo/table.json"
-    assert all(c["rank"] == 1 for c in cells(table, "pid_smc", TRACKING))
-    for name in ("ctc", "nftsmc", "sac"):
+    first_by_joint(table)
+    for name in ("ctc", "ctc_ff", "nftsmc", "sac"):
         assert len(significant(table, name)) == 9, name
-    for name, extra in (("pid", {"iate j3"}), ("aft2ftsmc", set())):
-        joint_1 = {column for column in significant(table, name) if column.endswith("j1")}
-        assert joint_1 and significant(table, name) == joint_1 | extra, name
+    assert significant(table, "pid") == {"iae j1", "iae j3", "iate j3"}
+    assert significant(table, "aft2ftsmc") == {"iae j1", "ise j1"}
+    assert significant(table, "dob") == {"iae j1", "iae j2"}
 
 
 def montecarlo_1000() -> None:
     table = "montecarlo-1000/table.json"
-    assert all(c["rank"] == 1 for c in cells(table, "pid_smc", TRACKING))
-    assert sum(c["rank"] == 2 for c in cells(table, "aft2ftsmc", TRACKING)) == 8
-    stated = {"pid_smc": 1.42, "aft2ftsmc": 2.25, "pid": 2.75, "sac": 4.58, "nftsmc": 4.67,
-              "ctc": 5.33}
+    stated = {"dob": 1.50, "pid_smc": 2.00, "aft2ftsmc": 3.25, "pid": 3.75, "nftsmc": 5.67,
+              "sac": 5.83, "ctc": 6.58, "ctc_ff": 7.42}
     assert order(table) == list(stated)
     assert {name: round(mean_rank(table, name), 2) for name in stated} == stated
-    assert all(len(significant(table, name)) == 9 for name in stated if name != "pid_smc")
+    first_by_joint(table)
+    assert significant(table, "pid_smc") == {c for c in TRACKING_COLUMNS if c.endswith("3")}
+    assert significant(table, "dob") == {c for c in TRACKING_COLUMNS if not c.endswith("3")}
+    assert all(len(significant(table, name)) == 9 for name in stated
+               if name not in ("pid_smc", "dob"))
+    diverged = {c["name"]: c["n_diverged"] for c in results(table)["controllers"]}
+    assert (min(diverged.values()), max(diverged.values())) == (0, 8)
+    assert diverged["sac"] == 0 and diverged["aft2ftsmc"] == 8
+    assert {name for name, n in diverged.items() if n == 1} == {"ctc", "dob", "ctc_ff"}
 
 
 def results_verdicts() -> None:
@@ -527,21 +548,29 @@ CLAIMS = (
           "0.0078 rad s against 0.16, 0.052, 0.095: `on_a_real_puma560(nominal())`, seed 0); on "
           "`paper-real` it is worse on joint 1 (0.29 against 0.20)",
           friction_feedforward_on_the_real_arm),
-    Claim("README.md", "the paper's controller (AFT2FTSMC) is third, behind PID-SMC and PID",
-          paper_third),
-    Claim("docs/results.md", "AFT2FTSMC does not win here. PID-SMC (a model-based PID sliding "
-          "surface) and the independent-joint PID beat it on almost every column", paper_no_win),
-    Claim("docs/results.md", "AFT2FTSMC is third, well ahead of computed torque and NFTSMC",
-          paper_ahead_of_ctc_nftsmc),
-    Claim("docs/results.md", "PID-SMC, the winner above, has the best mean rank too, ahead of "
-          "AFT2FTSMC and PID; no controller diverges in these 20 scenarios", montecarlo_winner),
-    Claim("docs/results.md", "PID-SMC ranks first in every tracking column; CTC, NFTSMC and SAC "
-          "are significantly worse than it in all nine, PID and AFT2FTSMC only in a few columns "
-          "of joint 1 (and PID in IATE j3)", montecarlo_columns),
-    Claim("docs/results.md", "PID-SMC has the best mean rank on every tracking column (1.42 "
-          "overall), AFT2FTSMC is second on 8 of those 9 (2.25), ahead of PID (2.75), SAC "
-          "(4.58), NFTSMC (4.67) and CTC (5.33), and every other controller differs from PID-SMC "
-          "significantly in every tracking column", montecarlo_1000),
+    Claim("README.md", "the paper's controller (AFT2FTSMC) is fourth, behind DOB, PID-SMC and "
+          "PID", paper_fourth),
+    Claim("docs/results.md", "AFT2FTSMC does not win here. DOB (computed torque with a "
+          "disturbance observer), PID-SMC (a model-based PID sliding surface) and the "
+          "independent-joint PID beat it on almost every column", paper_no_win),
+    Claim("docs/results.md", "DOB ranks first in every tracking column. AFT2FTSMC is fourth, "
+          "well ahead of computed torque and NFTSMC", paper_ahead_of_ctc_nftsmc),
+    Claim("docs/results.md", "CTC+FF is last", paper_ahead_of_ctc_nftsmc),
+    Claim("docs/results.md", "DOB and PID-SMC, the first two above, have the best mean ranks "
+          "too (1.58 and 2.00), ahead of AFT2FTSMC and PID; no controller diverges in these 20 "
+          "scenarios", montecarlo_winner),
+    Claim("docs/results.md", "PID-SMC ranks first in the six tracking columns of joints 1 and 2, "
+          "DOB in the three of joint 3; CTC, CTC+FF, NFTSMC and SAC are significantly worse than "
+          "the column's first in all nine, PID, AFT2FTSMC and DOB only in a few (PID in IAE j1 "
+          "and j3 and IATE j3, AFT2FTSMC in IAE and ISE j1, DOB in IAE j1 and j2)",
+          montecarlo_columns),
+    Claim("docs/results.md", "over the twelve columns DOB has the best mean rank (1.50), ahead "
+          "of PID-SMC (2.00), AFT2FTSMC (3.25), PID (3.75), NFTSMC (5.67), SAC (5.83), CTC "
+          "(6.58) and CTC+FF (7.42); PID-SMC ranks first in the six tracking columns of joints 1 "
+          "and 2, DOB in the three of joint 3, each significantly ahead of the other there, and "
+          "every other controller is significantly worse than the column's first in all nine. "
+          "The divergences are rare on the sampler's feasible scenarios: 1 (CTC, DOB, CTC+FF) "
+          "to 8 (AFT2FTSMC) of 1000, none for SAC", montecarlo_1000),
     Claim("docs/results.md", "PID-SMC is better than every other tuned controller but PID, with "
           "which it ties on A; the paper's AFT2FTSMC ties with PID and DOB and beats only CTC "
           "(and NFTSMC on B)", results_verdicts),

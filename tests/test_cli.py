@@ -169,18 +169,19 @@ def test_markdown_monte_carlo_shows_mean_interval_and_tests(capsys, test_policie
     assert "ep 0: diverged at t = " in out
 
 
-#: The table's rows by default: the paper's baselines, then its controller (no ablation).
-CLASSICAL = ["ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc"]
+#: The table's rows by default: the paper's baselines, its controller, then the other shipped
+#: laws (DOB, CTC+FF); no ablation.
+SHIPPED_LAWS = ["ctc", "pid", "pid_smc", "nftsmc", "aft2ftsmc", "dob", "ctc_ff"]
 
 
-def test_default_controllers_are_the_classical_ones_without_the_ablation():
-    assert eval_options.default_controllers() == CLASSICAL
+def test_default_controllers_are_every_shipped_law_but_the_ablation():
+    assert eval_options.default_controllers() == SHIPPED_LAWS
 
 
 def test_registered_default_controllers_smoke(capsys):
     """Every default controller and the shipped SAC model on 0.3 s of the paper's scenario."""
     data = json.loads(run_cli(capsys, "--duration", "0.3", "--format", "json").out)
-    assert [c["name"] for c in data["controllers"]] == [*CLASSICAL, "sac"]
+    assert [c["name"] for c in data["controllers"]] == [*SHIPPED_LAWS, "sac"]
     for row in data["controllers"]:
         assert row["status"] == "ok"
         assert all(math.isfinite(c["mean"]) for cells in row["metrics"].values()
@@ -206,7 +207,8 @@ def test_a_users_controller_brings_its_label_colour_and_group(capsys, monkeypatc
                                                               scenario_file):
     for factory in (Labelled, PD, Ablated):
         monkeypatch.setitem(agents.registry._REGISTRY, factory.name, factory)
-    assert eval_options.default_controllers() == [*CLASSICAL, "labelled", "test-pd"]  # no ablation
+    # no ablation
+    assert eval_options.default_controllers() == [*SHIPPED_LAWS, "labelled", "test-pd"]
     data = json.loads(run_cli(capsys, "--scenario", scenario_file, "--controllers",
                               "labelled,test-pd,ablated", "--format", "json").out)
     assert [c["label"] for c in data["controllers"]] == ["My PD", "test-pd", "ablated"]
@@ -236,7 +238,7 @@ def test_a_shipped_sac_model_that_does_not_load_is_skipped_with_the_reason(
     assert puma_eval.main(["--duration", "0.05", "--format", "json"]) == 0
     captured = capsys.readouterr()
     assert "puma-eval: SAC skipped: FileNotFoundError: no metadata " in captured.err
-    assert [c["name"] for c in json.loads(captured.out)["controllers"]] == CLASSICAL
+    assert [c["name"] for c in json.loads(captured.out)["controllers"]] == SHIPPED_LAWS
 
 
 def test_controllers_run_in_the_order_given(capsys, test_policies, scenario_file):

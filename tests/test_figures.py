@@ -339,7 +339,10 @@ def shipped_figures():
     from evaluate.running.episode import episode_metrics
 
     scenario = puma_env.paper().truncated(3.5)
-    names = [*default_controllers(), "sac"]
+    # the shipped default rows, whatever controllers other tests of this process registered
+    shipped = {n for n, f in agents.registry._REGISTRY.items()
+               if f.__module__.startswith("agents.")}
+    names = [*(n for n in default_controllers() if n in shipped), "sac"]
     runs = {name: run_episode(PumaFaultyEnv(scenario), make(name), name=name) for name in names}
     results = [EpisodeResult(controller=name, episode=0, status="ok",
                              metrics=episode_metrics(run), end_time=3.5)

@@ -25,9 +25,10 @@ from evaluate.studies.leaderboard import Row
 from puma_env.episodes import scenarios, suites
 from puma_env.episodes.scenario import Scenario
 
-__all__ = ["DEFAULT_GAINS", "MAX_EPISODES", "add_gain_options", "build_parser", "check_arguments",
-           "controllers", "default_controllers", "gain_kwargs", "gain_rows", "gain_set_caption",
-           "import_plugin", "load_scenario", "split", "usage_errors"]
+__all__ = ["DEFAULT_GAINS", "DEFAULT_GROUPS", "MAX_EPISODES", "add_gain_options",
+           "build_parser", "check_arguments", "controllers", "default_controllers", "gain_kwargs",
+           "gain_rows", "gain_set_caption", "import_plugin", "load_scenario", "split",
+           "usage_errors"]
 
 #: Most episodes of a Monte Carlo study: their results (a few kB each, per controller) are
 #: held in memory for the tables.
@@ -36,10 +37,16 @@ MAX_EPISODES = 1_000_000
 DEFAULT_GAINS = "default"
 
 
+#: The groups whose controllers ``puma-eval`` runs unnamed: every shipped law (the paper's
+#: baselines and controller, the active DOB, the industrial CTC+FF) and a user's; not the
+#: ablations, and the learned models by their own rule (``--sac-model``).
+DEFAULT_GROUPS = ("classical", "active", "industrial")
+
+
 def default_controllers() -> list[str]:
-    """Every registered controller of the ``"classical"`` group, in registration order (the
-    paper's baselines, its controller, then a user's; :func:`agents.registry.in_group`)."""
-    return agents.registry.in_group("classical")
+    """Every registered controller of :data:`DEFAULT_GROUPS`, in registration order (the
+    paper's baselines, its controller, the other shipped laws, then a user's)."""
+    return agents.registry.in_group(*DEFAULT_GROUPS)
 
 
 def split(text: str) -> list[str]:
@@ -280,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Outputs and conventions: docs/evaluation.md.")
     parser.add_argument(
         "--controllers", metavar="LIST",
-        help="comma-separated registered names (default: every classical controller, "
+        help="comma-separated registered names (default: every shipped law, "
              f"{', '.join(default_controllers())}; the ablations "
              f"{', '.join(agents.registry.in_group('ablation'))} only when named; sac when a model "
              "is given or shipped)")

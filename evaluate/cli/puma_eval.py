@@ -5,7 +5,7 @@ Examples
 --------
 ::
 
-    puma-eval                                      # paper scenario, every classical controller
+    puma-eval                                      # paper scenario, every shipped law
     puma-eval --format json > table.json
     puma-eval --out results/paper --compare-paper  # tables, figures, trajectories, record
     puma-eval --episodes 20 --workers 2            # Monte Carlo over scenarios.randomized

@@ -34,8 +34,11 @@ ONSET_STYLE = {"color": "0.35", "linestyle": ":", "linewidth": 1.0}
 SATURATION_STYLE = {"color": "black", "linestyle": "--", "linewidth": 0.9}
 #: Marker of each controller in turn (dots of Fig. 8, run ends of Fig. 7, default gains).
 MARKERS = ("o", "s", "D", "^", "v", "P", "X", "<", ">", "h")
-#: Dash pattern of each controller in turn, so that curves lying on each other all show.
-DASHES = ((), (5, 2), (2, 1.5), (6, 2, 1.5, 2), (1, 1), (8, 2, 1, 2, 1, 2))
+#: Dash pattern of each controller in turn, so that curves lying on each other all show: one
+#: per line of a figure of the default rows (seven laws and SAC), none repeated before the
+#: ninth.
+DASHES = ((), (5, 2), (2, 1.5), (6, 2, 1.5, 2), (1, 1), (8, 2, 1, 2, 1, 2), (3, 1, 1, 1),
+          (10, 3))
 CLIPPED_LABEL = "beyond the axis (drawn at its edge)"
 DPI = 150
 
