@@ -10,17 +10,17 @@ import pytest
 
 from evaluate.reporting.learning import (curves_figure, hyperparameter_markdown,
                                          profiles_figure, study_markdown)
-from evaluate.studies import learning
+from evaluate.studies import learning, learning_designs
 from evaluate.studies.training import TrainingConfig, run_directory
 
 
 @pytest.mark.parametrize("design, counts", [
-    (learning.FTC_V1, {"sac-pid_smc-tuned": 10, "ppo-pid_smc-tuned": 10, "sac-ctc": 5,
+    (learning_designs.FTC_V1, {"sac-pid_smc-tuned": 10, "ppo-pid_smc-tuned": 10, "sac-ctc": 5,
                        "ppo-ctc": 5, "sac-direct": 5, "ppo-direct": 5}),
-    (learning.FTC_V2, {"ppo-pid_smc-tuned-robust": 10, "ppo-aft2ftsmc-tuned-robust": 10,
+    (learning_designs.FTC_V2, {"ppo-pid_smc-tuned-robust": 10, "ppo-aft2ftsmc-tuned-robust": 10,
                        "ppo-ctc-tuned-real": 10, "ppo-direct": 10})], ids=["ftc-v1", "ftc-v2"])
 def test_the_design_gives_every_configuration_its_seeds_and_one_budget(design, counts):
-    runs = learning.configurations(design)
+    runs = learning_designs.configurations(design)
     found = {}
     for c in runs:
         found[c.name] = found.get(c.name, 0) + 1
@@ -35,14 +35,15 @@ def test_the_design_gives_every_configuration_its_seeds_and_one_budget(design, c
 
 def test_the_hyperparameter_pass_trains_on_seeds_no_study_run_has():
     """The pass chooses on validation with runs of its own: no seed of the study's runs."""
-    passed = learning.configurations(learning.HYPERPARAMETER_PASS)
-    study = learning.configurations(learning.FTC_V2)
+    passed = learning_designs.configurations(learning_designs.HYPERPARAMETER_PASS)
+    study = learning_designs.configurations(learning_designs.FTC_V2)
     assert {c.seed for c in passed}.isdisjoint({c.seed for c in study})
     assert {c.conditions for c in passed} == {"real-arm"}
-    chosen = learning.with_chosen_hyperparameters(learning.FTC_V2, "zoo-reacher-bullet")
-    assert learning.configurations(chosen)[0].hyperparams["learning_rate"] == 3e-5
+    chosen = learning_designs.with_chosen_hyperparameters(learning_designs.FTC_V2,
+                                                          "zoo-reacher-bullet")
+    assert learning_designs.configurations(chosen)[0].hyperparams["learning_rate"] == 3e-5
     with pytest.raises(ValueError, match="no hyperparameter candidate 'zoo'"):
-        learning.with_chosen_hyperparameters(learning.FTC_V2, "zoo")
+        learning_designs.with_chosen_hyperparameters(learning_designs.FTC_V2, "zoo")
 
 
 def _result(config: TrainingConfig, validation: list[float]) -> dict:
@@ -138,3 +139,25 @@ def test_the_shipped_run_is_chosen_on_validation_alone(synthetic):
              for k in range(2)]
     chosen = learning.shipped_choice([*other, *results])
     assert chosen["name"] == "ppo-ctc" and chosen["config"]["seed"] == 2
+
+
+def test_sac_goes_to_the_ppo_configuration_most_promising_on_validation(monkeypatch):
+    """The ratio of a configuration's validation IQM to its base's own validation score picks
+    the configuration SAC trains on; the study then holds SAC's three seeds at its budget."""
+    design = learning_designs.FTC_V2
+    scores = {"ppo-pid_smc-tuned-robust": 0.029, "ppo-aft2ftsmc-tuned-robust": 0.031,
+              "ppo-ctc-tuned-real": 0.06, "ppo-direct": 3.0}
+    bases = {"pid_smc": 0.028, "aft2ftsmc": 0.030, "ctc": 0.085}
+    monkeypatch.setattr(learning, "validation_score",
+                        lambda controller, kwargs, episodes: {"score": bases[controller]})
+    results = [_result(c, [scores[c.name]]) for c in learning_designs.configurations(design)]
+    with pytest.raises(ValueError, match="every PPO run"):
+        learning.most_promising(results[:-1], design)
+    choice = learning.most_promising(results, design)
+    assert (choice["chosen"], choice["base"], choice["base_gains"]) == (
+        "ppo-ctc-tuned-real", "ctc", "tuned-real")
+    assert choice["ratios"]["ppo-direct"]["reference"] == "pid_smc"  # the best law
+    with_sac = learning_designs.with_sac(design, "ctc", "tuned-real")
+    sac = [c for c in learning_designs.configurations(with_sac) if c.algo == "sac"]
+    assert [c.seed for c in sac] == [0, 1, 2] and {c.timesteps for c in sac} == {200_000}
+    assert sac[0].milestones == (20_000, 100_000, 200_000)

@@ -1,7 +1,7 @@
 """Run (or continue) an RL study of docs/rl.md and write its results: the runs, their suite
 scores, the tables between the study's markers in docs/rl.md and its learning-curve figure.
 
-Two studies (:data:`evaluate.studies.learning.STUDIES`): ``ftc-v1``, the first, small one on
+Two studies (:data:`evaluate.studies.learning_designs.STUDIES`): ``ftc-v1``, the first, small one on
 the ideal plant (``<!-- rl-study:begin -->``), and ``ftc-v2``, PPO at a million decisions on
 the real arm (``<!-- rl-study-v2:begin -->``), whose PPO hyperparameters come first from one
 pass over two candidates on validation (``docs/results/rl-v2/hyperparameters.json``).
@@ -41,7 +41,8 @@ from evaluate.reporting.learning import (curves_figure, hyperparameter_markdown,
 from evaluate.reporting.style import DPI  # noqa: E402
 from evaluate.running.executors import open_executor  # noqa: E402
 from evaluate.running.journal import machine  # noqa: E402
-from evaluate.studies import fingerprints, learning, provenance  # noqa: E402
+from evaluate.studies import (fingerprints, learning, learning_designs,  # noqa: E402
+                              provenance)
 from evaluate.studies.training import (TrainingConfig, TrainingInterrupted,  # noqa: E402
                                        run_directory)
 
@@ -72,14 +73,37 @@ FILES = {"ftc-v1": StudyFiles(ROOT / "docs/results/rl/runs", ROOT / "docs/result
                               ROOT / "docs/figures/rl_v2_profiles.png")}
 
 
-def finished_results(design: learning.StudyDesign, files: StudyFiles) -> list[dict]:
+def finished_results(design: learning_designs.StudyDesign, files: StudyFiles) -> list[dict]:
     """The results of the study's runs that have finished, in the study's order."""
     results = []
-    for config in learning.configurations(design):
+    for config in learning_designs.configurations(design):
         path = run_directory(files.runs, config) / "result.json"
         if path.is_file():
             results.append(json.loads(path.read_text()))
     return results
+
+
+def with_sac(design: learning_designs.StudyDesign, files: StudyFiles, executor: Any, *,
+             train: bool) -> learning_designs.StudyDesign:
+    """The design with its SAC runs, once every PPO run has finished: on the PPO configuration
+    most promising on validation (chosen once, kept in ``sac-choice.json`` beside the runs),
+    trained when ``train``. Unchanged for a study without SAC (ftc-v1 has its own)."""
+    if files.hyperparameters is None:
+        return design
+    path = files.runs.parent / "sac-choice.json"
+    if not path.is_file():
+        results = finished_results(design, files)
+        if len(results) < len(learning_designs.configurations(design)):
+            print(f"update_rl_study: {len(results)} of "
+                  f"{len(learning_designs.configurations(design))} PPO runs finished; SAC "
+                  f"starts when all have", file=sys.stderr)
+            return design
+        path.write_text(json.dumps(learning.most_promising(results, design), indent=2) + "\n")
+    choice = json.loads(path.read_text())
+    design = learning_designs.with_sac(design, choice["base"], choice["base_gains"])
+    if train:
+        learning.run_study(files.runs, design, executor=executor, progress=executor is None)
+    return design
 
 
 def write_block(name: str, content: str) -> None:
@@ -93,8 +117,8 @@ def write_block(name: str, content: str) -> None:
     DOC.write_text(new)
 
 
-def chosen_design(design: learning.StudyDesign, files: StudyFiles,
-                  executor: Any) -> learning.StudyDesign:
+def chosen_design(design: learning_designs.StudyDesign, files: StudyFiles,
+                  executor: Any) -> learning_designs.StudyDesign:
     """The design with the hyperparameter pass's choice (running what is missing of it)."""
     if files.hyperparameters is None:
         return design
@@ -104,7 +128,7 @@ def chosen_design(design: learning.StudyDesign, files: StudyFiles,
     scores = ", ".join(f"{name} {candidate['validation_iqm']:.5g}"
                        for name, candidate in summary["candidates"].items())
     print(f"hyperparameter pass: {summary['chosen']} chosen on validation ({scores})")
-    return learning.with_chosen_hyperparameters(design, summary["chosen"])
+    return learning_designs.with_chosen_hyperparameters(design, summary["chosen"])
 
 
 def ship(result: dict, files: StudyFiles) -> str:
@@ -126,14 +150,14 @@ def ship(result: dict, files: StudyFiles) -> str:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--study", choices=sorted(learning.STUDIES), default="ftc-v1")
+    parser.add_argument("--study", choices=sorted(learning_designs.STUDIES), default="ftc-v1")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--finished-only", action="store_true")
     parser.add_argument("--train-only", action="store_true")
     parser.add_argument("--ship", action="store_true")
     parser.add_argument("--figure-only", action="store_true")
     args = parser.parse_args(argv)
-    design, files = learning.STUDIES[args.study], FILES[args.study]
+    design, files = learning_designs.STUDIES[args.study], FILES[args.study]
     if args.figure_only:
         curves_figure(json.loads(files.kept.read_text())["configurations"]).savefig(
             files.figure, dpi=DPI)
@@ -143,16 +167,17 @@ def main(argv: list[str]) -> int:
     with open_executor(kind, None, args.workers, "update_rl_study") as executor:
         if files.hyperparameters is not None and args.finished_only:
             summary = json.loads(files.hyperparameters.with_suffix(".json").read_text())
-            design = learning.with_chosen_hyperparameters(design, summary["chosen"])
+            design = learning_designs.with_chosen_hyperparameters(design, summary["chosen"])
         else:
             design = chosen_design(design, files, executor)
-        if not args.finished_only:
-            try:
+        try:
+            if not args.finished_only:
                 learning.run_study(files.runs, design, executor=executor,
                                    progress=executor is None)
-            except TrainingInterrupted as stop:
-                print(f"update_rl_study: {stop}; run again to continue", file=sys.stderr)
-                return 128 + stop.signal_number
+            design = with_sac(design, files, executor, train=not args.finished_only)
+        except TrainingInterrupted as stop:
+            print(f"update_rl_study: {stop}; run again to continue", file=sys.stderr)
+            return 128 + stop.signal_number
     if args.train_only:
         return 0
     results = finished_results(design, files)
@@ -162,7 +187,7 @@ def main(argv: list[str]) -> int:
         print(f"shipped {ship(dict(learning.shipped_choice(results)), files)} to {MODELS}")
     scores = learning.suite_scores(files.runs, results, design, workers=1)
     analysis = learning.analyse(results, scores, design)
-    planned = len(learning.configurations(design))
+    planned = len(learning_designs.configurations(design))
     files.kept.parent.mkdir(parents=True, exist_ok=True)
     files.kept.write_text(json.dumps({
         "suite": scores["suite"], "suite_checksum": scores["checksum"],
@@ -188,6 +213,8 @@ def main(argv: list[str]) -> int:
                     + hyperparameter_markdown(json.loads(path.read_text())))
         blocks.append("docs/rl.md#rl-hyperparameters")
         outputs.append(path)
+        if (files.runs.parent / "sac-choice.json").is_file():
+            outputs.append(files.runs.parent / "sac-choice.json")
     runs = str(files.runs.relative_to(ROOT))
     shipped = sorted(p.stem for p in MODELS.glob("*.json")  # the models this study shipped
                      if json.loads(p.read_text()).get("shipped_from", {}).get(

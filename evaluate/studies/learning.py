@@ -1,13 +1,13 @@
-"""The RL studies of ``docs/rl.md``: learned residuals and direct agents, every seed on a suite.
+"""The RL studies of ``docs/rl.md``, run and analysed: learned residuals and direct agents,
+every seed on a suite.
 
-A study (:class:`StudyDesign`) trains SAC and PPO as residuals on chosen base laws and as
-direct torque, every run of a configuration with the same budget of decisions; every run's
-selected model (chosen on validation alone, :mod:`evaluate.studies.training`) is scored on the
-frozen suite, and so is each base controller alone. :data:`FTC_V1` is the small study on the
-ideal plant, :data:`FTC_V2` the one at a million decisions on the real arm, whose PPO
-hyperparameters come from one pass over :data:`HYPERPARAMETER_CANDIDATES` on validation
-(:data:`HYPERPARAMETER_PASS`). A run that finished is never redone, and a scored model never
-scored again (``suite_scores.json`` beside the runs).
+A study (:class:`evaluate.studies.learning_designs.StudyDesign`) trains SAC and PPO as
+residuals on chosen base laws and as direct torque, every run of a configuration with the
+same budget of decisions; every run's selected model (chosen on validation alone,
+:mod:`evaluate.studies.training`), at each milestone of its budget, is scored on the frozen
+suite, and so is each base controller alone; the analysis gives IQMs, probabilities of
+improvement and performance profiles over seeds. A run that finished is never redone, and a
+scored model never scored again (``suite_scores.json`` beside the runs).
 """
 
 from __future__ import annotations
@@ -15,9 +15,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -28,136 +29,16 @@ from evaluate.running.dispatch import run_tasks
 from evaluate.scoring.bootstrap import bootstrap_ci, interquartile_mean
 from evaluate.scoring.seeds import improvement_probability, iqm_interval, performance_profile
 from evaluate.studies import leaderboard
+from evaluate.studies.learning_designs import (FTC_V1, FTC_V2, HYPERPARAMETER_CANDIDATES,
+                                               HYPERPARAMETER_PASS, StudyDesign,
+                                               configurations)
 from evaluate.studies.training import (LEARNED_CONTROLLER, TrainingConfig, milestone_path,
                                        run_directory, train_run, validation_episodes,
                                        validation_score)
 from puma_env.episodes import suites
 
-__all__ = ["FTC_V1", "FTC_V2", "HYPERPARAMETER_CANDIDATES", "HYPERPARAMETER_PASS", "STUDIES",
-           "StudyDesign", "analyse", "configurations", "hyperparameter_pass", "model_keys",
-           "reference_of", "run_study", "shipped_choice", "suite_scores", "trained_base_gains",
-           "validation_iqm", "with_chosen_hyperparameters"]
-
-#: A configuration of a study: (algo, base or None for direct torque, base gains or None).
-Configuration = tuple[str, str | None, str | None]
-
-
-@dataclass(frozen=True)
-class StudyDesign:
-    """Everything that fixes a study's runs and what they are compared with.
-
-    Attributes
-    ----------
-    name : str
-        The study's name (its suite's, but for the hyperparameter pass).
-    suite : str
-        The frozen suite every selected model is scored on (test episodes).
-    conditions : {"ideal", "real-arm"}
-        The plant of training and validation (:data:`evaluate.studies.training.CONDITIONS`).
-    budget : int
-        Decisions per run, the same for every PPO run (SAC's in ``sac_budget``).
-    validation_every : int
-        Decisions between validations.
-    validation_count : int
-        Episodes of the validation set.
-    milestones : tuple of int
-        Budgets at which the selected-so-far model is kept and scored: the learning curve.
-    seeds : dict
-        Configuration -> seeds.
-    best_law : (str, str)
-        The reference of the direct agents: the suite's best law with its gain set.
-    hyperparams : dict
-        algo -> overrides of :data:`agents.learned.spec.DEFAULT_HYPERPARAMS`.
-    sac_budget : int or None
-        Decisions of a SAC run (network-bound), ``budget`` when None.
-    """
-
-    name: str
-    suite: str
-    conditions: str
-    budget: int
-    validation_every: int
-    validation_count: int
-    seeds: Mapping[Configuration, range]
-    best_law: tuple[str, str]
-    milestones: tuple[int, ...] = ()
-    hyperparams: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    sac_budget: int | None = None
-
-    def milestones_of(self, budget: int) -> tuple[int, ...]:
-        """The milestones of a run of ``budget`` decisions: those below it, and the budget."""
-        if not self.milestones:
-            return ()
-        return (*(m for m in self.milestones if m < budget), budget)
-
-    def config(self, algo: str, base: str | None, gains: str | None,
-               seed: int) -> TrainingConfig:
-        """The training configuration of one run."""
-        budget = self.sac_budget if algo == "sac" and self.sac_budget else self.budget
-        return TrainingConfig(algo=algo, base=base, base_gains=gains, seed=seed,
-                              timesteps=budget, validation_every=self.validation_every,
-                              validation_count=self.validation_count,
-                              conditions=self.conditions,
-                              milestones=self.milestones_of(budget),
-                              hyperparams=dict(self.hyperparams.get(algo, {})))
-
-
-#: The first study (40 runs): on the ideal plant, 20 480 decisions each (10 PPO rollouts of 256
-#: steps on 8 arms, 204 800 simulation steps at 1 ms and 10 ms decisions, 20 paper-length
-#: episodes); a validation every 4 096 decisions. Residuals on ftc-v1's rank 1 of the time,
-#: PID-SMC with the tuned gains (ten seeds), and on computed torque (five), direct (five).
-FTC_V1 = StudyDesign(
-    name="ftc-v1", suite="ftc-v1", conditions="ideal", budget=20_480, validation_every=4_096,
-    validation_count=8, best_law=("pid_smc", "tuned"),
-    seeds={**{(algo, "pid_smc", "tuned"): range(10) for algo in ("sac", "ppo")},
-           **{(algo, "ctc", None): range(5) for algo in ("sac", "ppo")},
-           **{(algo, None, None): range(5) for algo in ("sac", "ppo")}})
-
-#: The candidates of the hyperparameter pass: the project's PPO defaults, and the SB3 zoo's
-#: tuned PPO for ReacherBulletEnv-v0 (rl-baselines3-zoo, hyperparams/ppo.yml: a robot arm
-#: reaching targets, 1e6 steps on 8 envs, as here; its ``normalize: true`` is left out: the
-#: agent's features and reward are scaled by fixed, documented factors, docs/learned.md).
-HYPERPARAMETER_CANDIDATES: dict[str, dict[str, Any]] = {
-    "project": {},
-    "zoo-reacher-bullet": {
-        "n_steps": 512, "batch_size": 64, "gamma": 0.99, "gae_lambda": 0.9, "n_epochs": 20,
-        "ent_coef": 0.0, "use_sde": True, "sde_sample_freq": 4, "max_grad_norm": 0.5,
-        "vf_coef": 0.5, "learning_rate": 3e-5, "clip_range": 0.4,  # the zoo's lin_0.4: 0.4
-        "policy_kwargs": {"log_std_init": -2.7, "ortho_init": False, "activation_fn": "ReLU",
-                          "net_arch": {"pi": [256, 256], "vf": [256, 256]}}},
-}
-
-#: The study at a real budget, on the real arm (PumaFaulty-v1, ftc-v2's plant): PPO at a
-#: million decisions, ten seeds, as residuals on ftc-v2's two strongest tuned laws (PID-SMC
-#: and AFT2FTSMC with the tuned-robust gains), on computed torque (the model-based law that
-#: friction and model error hurt most, with its best gains there, tuned-real), and direct. Its
-#: PPO hyperparameters: the pass's choice (:func:`with_chosen_hyperparameters`).
-FTC_V2 = StudyDesign(
-    name="ftc-v2", suite="ftc-v2", conditions="real-arm", budget=1_000_000,
-    validation_every=50_000, validation_count=16,
-    milestones=(20_000, 100_000, 300_000, 1_000_000), best_law=("pid_smc", "tuned-robust"),
-    seeds={("ppo", "pid_smc", "tuned-robust"): range(10),
-           ("ppo", "aft2ftsmc", "tuned-robust"): range(10),
-           ("ppo", "ctc", "tuned-real"): range(10),
-           ("ppo", None, None): range(10)})
-
-#: The one hyperparameter pass of FTC_V2, on validation alone: each candidate trains the
-#: residual on the best law for 300 000 decisions with three seeds of their own (100-102, no
-#: study run's); the candidate with the lower validation IQM over its seeds is the study's.
-HYPERPARAMETER_PASS = replace(FTC_V2, name="ftc-v2-hyperparameters", budget=300_000,
-                              milestones=(20_000, 100_000, 300_000),
-                              seeds={("ppo", "pid_smc", "tuned-robust"): range(100, 103)})
-
-STUDIES = {design.name: design for design in (FTC_V1, FTC_V2)}
-
-
-def configurations(design: StudyDesign = FTC_V1) -> list[TrainingConfig]:
-    """Every run of the study, seed by seed (the first seed of every configuration, then the
-    second, ...): a study stopped early has as many seeds of each configuration as it could."""
-    ordered = [sorted(seeds) for seeds in design.seeds.values()]
-    return [design.config(*configuration, seed=seeds[k])
-            for k in range(max(len(s) for s in ordered))
-            for configuration, seeds in zip(design.seeds, ordered) if k < len(seeds)]
+__all__ = ["analyse", "hyperparameter_pass", "model_keys", "most_promising", "reference_of",
+           "run_study", "shipped_choice", "suite_scores", "trained_base_gains", "validation_iqm"]
 
 
 def run_study(out: str | os.PathLike[str], design: StudyDesign = FTC_V1, *,
@@ -417,10 +298,32 @@ def hyperparameter_pass(out: str | os.PathLike[str], *, executor: Executor | Non
             "candidates": summary, "chosen": chosen}
 
 
-def with_chosen_hyperparameters(design: StudyDesign, chosen: str) -> StudyDesign:
-    """``design`` with the PPO hyperparameters of the candidate ``chosen`` by the pass."""
-    if chosen not in HYPERPARAMETER_CANDIDATES:
-        raise ValueError(f"no hyperparameter candidate {chosen!r}; the candidates are "
-                         f"{sorted(HYPERPARAMETER_CANDIDATES)}")
-    return replace(design, hyperparams={**design.hyperparams,
-                                        "ppo": HYPERPARAMETER_CANDIDATES[chosen]})
+def most_promising(results: Sequence[Mapping[str, Any]],
+                   design: StudyDesign = FTC_V2) -> dict[str, Any]:
+    """The PPO configuration of ``design`` that improves most on its reference on validation
+    alone: the lowest ratio of its runs' validation IQM (:func:`validation_iqm`) to the
+    reference's own validation score (its base alone; the best law for a direct agent), with
+    every configuration's ratio. ``results`` must hold every PPO run of the design."""
+    by_name: dict[str, list[Mapping[str, Any]]] = {}
+    for result in results:
+        if result["config"]["algo"] == "ppo":
+            by_name.setdefault(result["name"], []).append(result)
+    planned = Counter(c.name for c in configurations(design) if c.algo == "ppo")
+    if Counter({name: len(runs) for name, runs in by_name.items()}) != planned:
+        raise ValueError(f"most_promising needs every PPO run of the design finished: "
+                         f"{sum(planned.values())} planned, {sum(map(len, by_name.values()))} "
+                         f"given")
+    ratios = {}
+    for name, runs in by_name.items():
+        config = TrainingConfig.from_dict(runs[0]["config"])
+        reference = reference_of(config, None, design)
+        base = validation_score(reference.controller, reference.policy_kwargs,
+                                validation_episodes(config.validation_count, config.conditions))
+        ratios[name] = {"validation_iqm": validation_iqm(runs), "reference": reference.controller,
+                        "reference_gains": reference.gains,
+                        "reference_validation_score": base["score"],
+                        "ratio": validation_iqm(runs) / base["score"]}
+    chosen = min(ratios, key=lambda name: ratios[name]["ratio"])
+    config = TrainingConfig.from_dict(by_name[chosen][0]["config"])
+    return {"chosen": chosen, "base": config.base, "base_gains": config.base_gains,
+            "ratios": ratios}
