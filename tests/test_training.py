@@ -170,9 +170,12 @@ def test_a_validation_interrupted_is_done_on_resume(tmp_path, monkeypatch):
     assert [e["decisions"] for e in result["validation"]] == [256, 512, 768, 1024]
 
 
-def test_a_checkpoint_of_other_code_is_refused_and_restart_starts_again(tmp_path, monkeypatch):
+def test_a_checkpoint_of_other_code_is_refused_and_restart_starts_again(tmp_path, monkeypatch,
+                                                                      capsys):
     """A resume across a code change would train one run with two codes: refused, naming the
-    way out; --restart discards the unfinished run and trains it from the start."""
+    way out; --restart discards the unfinished run and trains it from the start, as a study's
+    runs do by themselves (learning.continue_run, which says so)."""
+    from evaluate.studies import learning
     from evaluate.running.workers import StudyInterrupted
     from evaluate.studies import training
 
@@ -187,7 +190,8 @@ def test_a_checkpoint_of_other_code_is_refused_and_restart_starts_again(tmp_path
     monkeypatch.setattr(training, "code_digest", lambda: "f" * 64)
     with pytest.raises(ValueError, match="made by other code.*--restart"):
         train_run(tiny(), tmp_path, resume=True)
-    result = train_run(tiny(), tmp_path, restart=True)
+    result = learning.continue_run(tiny(), tmp_path)
+    assert "made by other code" in capsys.readouterr().err
     assert [e["decisions"] for e in result["validation"]] == [256, 512]
     assert result["code_digest"] == "f" * 64
 

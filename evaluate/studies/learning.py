@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
@@ -32,25 +33,38 @@ from evaluate.studies import leaderboard
 from evaluate.studies.learning_designs import (FTC_V1, FTC_V2, HYPERPARAMETER_CANDIDATES,
                                                HYPERPARAMETER_PASS, StudyDesign,
                                                configurations)
-from evaluate.studies.training import (LEARNED_CONTROLLER, TrainingConfig, milestone_path,
-                                       run_directory, train_run, validation_episodes,
-                                       validation_score)
+from evaluate.studies.training import (LEARNED_CONTROLLER, OtherCode, TrainingConfig,
+                                       milestone_path, run_directory, train_run,
+                                       validation_episodes, validation_score)
 from puma_env.episodes import suites
 
-__all__ = ["analyse", "hyperparameter_pass", "model_keys", "most_promising", "reference_of",
-           "run_study", "shipped_choice", "suite_scores", "trained_base_gains", "validation_iqm"]
+__all__ = ["analyse", "continue_run", "hyperparameter_pass", "model_keys", "most_promising",
+           "reference_of", "run_study", "shipped_choice", "suite_scores", "trained_base_gains",
+           "validation_iqm"]
 
 
 def run_study(out: str | os.PathLike[str], design: StudyDesign = FTC_V1, *,
               executor: Executor | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """Train every run of ``design`` that has not finished (continuing interrupted ones);
-    their results."""
+    """Train every run of ``design`` that has not finished (continuing interrupted ones, and
+    starting again those whose checkpoint other code made); their results."""
     out = Path(out)
     runs = [(config, run_directory(out, config)) for config in configurations(design)]
     if executor is None:
-        return [train_run(c, d, resume=True, progress=progress) for c, d in runs]
-    futures = [executor.submit(train_run, c, d, resume=True) for c, d in runs]
+        return [continue_run(c, d, progress=progress) for c, d in runs]
+    futures = [executor.submit(continue_run, c, d) for c, d in runs]
     return [future.result() for future in futures]
+
+
+def continue_run(config: TrainingConfig, directory: Path, *,
+                 progress: bool = False) -> dict[str, Any]:
+    """:func:`~evaluate.studies.training.train_run` resumed, or started again (said on stderr)
+    when the code changed since its checkpoint: a study spans sessions, and one run is never
+    trained by two codes."""
+    try:
+        return train_run(config, directory, resume=True, progress=progress)
+    except OtherCode as stale:
+        print(f"{stale}; starting it again", file=sys.stderr)
+        return train_run(config, directory, restart=True, progress=progress)
 
 
 def reference_of(config: TrainingConfig, base_gains: Mapping[str, Any] | None = None,
@@ -274,9 +288,9 @@ def hyperparameter_pass(out: str | os.PathLike[str], *, executor: Executor | Non
     jobs = [(name, config, run_directory(out / name, config))
             for name, design in designs.items() for config in configurations(design)]
     if executor is None:
-        done = [train_run(c, d, resume=True, progress=progress) for _, c, d in jobs]
+        done = [continue_run(c, d, progress=progress) for _, c, d in jobs]
     else:
-        done = [f.result() for f in [executor.submit(train_run, c, d, resume=True)
+        done = [f.result() for f in [executor.submit(continue_run, c, d)
                                      for _, c, d in jobs]]
     by_candidate: dict[str, list[dict[str, Any]]] = {name: [] for name in designs}
     for (name, _, _), result in zip(jobs, done):

@@ -37,7 +37,7 @@ from puma_env.episodes import scenarios
 from puma_env.episodes.scenario import Scenario
 
 __all__ = ["CONDITIONS", "LEARNED_CONTROLLER", "TRAINING_LOCK", "TRAINING_TAG", "VALIDATION_TAG",
-           "TrainingConfig", "TrainingInterrupted", "milestone_path", "run_directory",
+           "OtherCode", "TrainingConfig", "TrainingInterrupted", "milestone_path", "run_directory",
            "scenario_sampler", "train_run", "training_env_seed", "validation_episodes",
            "validation_score"]
 
@@ -177,6 +177,11 @@ def milestone_path(run: Path, decisions: int) -> Path:
     return run / f"budget-{decisions}.zip"
 
 
+class OtherCode(ValueError):
+    """A run's checkpoint was made by other code: resuming it would train one run with two
+    codes (:func:`train_run` with ``restart=True`` starts it again)."""
+
+
 class TrainingInterrupted(KeyboardInterrupt):
     """A run stopped by SIGINT or SIGTERM after writing its checkpoint; ``--resume`` goes on."""
 
@@ -297,7 +302,7 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
         made_by = json.loads(files["state"].read_text()).get("code")
         if made_by != state["code"]:
             env.close()
-            raise ValueError(f"{out}: its checkpoint was made by other code (digest "
+            raise OtherCode(f"{out}: its checkpoint was made by other code (digest "
                              f"{str(made_by)[:12]}, now {state['code'][:12]}): the decisions "
                              f"so far were trained by that code; start it again with "
                              f"--restart")
