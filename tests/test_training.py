@@ -187,7 +187,7 @@ def test_a_checkpoint_of_other_code_is_refused_and_restart_starts_again(tmp_path
     with pytest.raises(training.TrainingInterrupted):
         train_run(tiny(), tmp_path)
     monkeypatch.setattr(training, "validation_score", real)
-    monkeypatch.setattr(training, "code_digest", lambda: "f" * 64)
+    monkeypatch.setattr(training, "training_code", lambda: "f" * 64)
     with pytest.raises(ValueError, match="made by other code.*--restart"):
         train_run(tiny(), tmp_path, resume=True)
     result = learning.continue_run(tiny(), tmp_path)

@@ -12,6 +12,7 @@ redone. The seed streams and why they cannot meet those of ``puma-tune`` or the 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -38,8 +39,8 @@ from puma_env.episodes.scenario import Scenario
 
 __all__ = ["CONDITIONS", "LEARNED_CONTROLLER", "TRAINING_LOCK", "TRAINING_TAG", "VALIDATION_TAG",
            "OtherCode", "TrainingConfig", "TrainingInterrupted", "milestone_path", "run_directory",
-           "scenario_sampler", "train_run", "training_env_seed", "validation_episodes",
-           "validation_score"]
+           "scenario_sampler", "train_run", "training_code", "training_env_seed",
+           "validation_episodes", "validation_score"]
 
 #: Entropy tags of the training and validation streams (``SeedSequence([tag, seed])``): no
 #: other study of the project seeds a stream with a list, so none can draw the same scenarios.
@@ -166,6 +167,15 @@ class TrainingConfig:
         return cls(**data)
 
 
+def training_code() -> str:
+    """The digest of the code a run trains with: the judge's, controllers' and plant's
+    (:func:`evaluate.running.journal_lines.code_digest`) and this loop's own modules."""
+    digest = hashlib.sha256(code_digest().encode())
+    for module in (Path(__file__), Path(training_model.__file__)):
+        digest.update(module.read_bytes())
+    return digest.hexdigest()
+
+
 def run_directory(out: Path, config: TrainingConfig) -> Path:
     """Where the run of ``config`` lives under ``out``: ``<name>/seed-<k>``."""
     return out / config.name / f"seed-{config.seed}"
@@ -237,7 +247,7 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     resume : bool
         Continue the checkpoint in ``out``; without it a directory holding another run is
         refused. A finished run is returned as it is, whatever ``resume``. A checkpoint made
-        by other code (:func:`evaluate.running.journal_lines.code_digest`) is refused: its
+        by other code (:func:`training_code`) is refused: its
         decisions so far were trained by that code.
     restart : bool
         Discard an unfinished run of ``config`` in ``out`` and start it again.
@@ -297,7 +307,7 @@ def _train(config: TrainingConfig, out: Path, files: Mapping[str, Path],
                             scenario=scenario_sampler(config.conditions),
                             seed=training_env_seed(config.seed))
     algorithm = getattr(stable_baselines3, config.algo.upper())
-    state: dict[str, Any] = {"elapsed": 0.0, "best": None, "code": code_digest()}
+    state: dict[str, Any] = {"elapsed": 0.0, "best": None, "code": training_code()}
     if files["checkpoint"].is_file():
         made_by = json.loads(files["state"].read_text()).get("code")
         if made_by != state["code"]:

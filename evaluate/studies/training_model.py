@@ -125,8 +125,11 @@ def validation_callback(config: TrainingConfig, validate: Any, progress: bool,
             if progress:
                 from tqdm import tqdm
 
+                # the agent's env steps (SB3's timesteps); the rate averaged over the whole
+                # run, validations included (smoothing 0), so that the ETA is the true one
                 self.bar = tqdm(total=config.timesteps, initial=self.num_timesteps,
-                                unit="decision", desc=f"{config.name} seed {config.seed}")
+                                unit="env step", smoothing=0.0,
+                                desc=f"{config.name} seed {config.seed}")
 
         def _on_step(self) -> bool:
             if self.bar is not None:
