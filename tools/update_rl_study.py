@@ -4,7 +4,9 @@ scores, the tables between the study's markers in docs/rl.md and its learning-cu
 Two studies (:data:`evaluate.studies.learning_designs.STUDIES`): ``ftc-v1``, the first, small one on
 the ideal plant (``<!-- rl-study:begin -->``), and ``ftc-v2``, PPO at a million decisions on
 the real arm (``<!-- rl-study-v2:begin -->``), whose PPO hyperparameters come first from one
-pass over two candidates on validation (``docs/results/rl-v2/hyperparameters.json``).
+pass over two candidates on validation (``docs/results/rl-v2/hyperparameters.json``) and whose
+SAC runs follow the PPO runs, on the configuration most promising on validation
+(``docs/results/rl-v2/sac-choice.json``).
 
 The runs live in ``docs/results/<rl or rl-v2>/runs/<configuration>/seed-<k>/`` (a finished
 run keeps its result, validation log, selected model's metadata and numpy actor, and those

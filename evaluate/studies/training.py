@@ -247,8 +247,8 @@ def train_run(config: TrainingConfig, out: str | os.PathLike[str], *, resume: bo
     resume : bool
         Continue the checkpoint in ``out``; without it a directory holding another run is
         refused. A finished run is returned as it is, whatever ``resume``. A checkpoint made
-        by other code (:func:`training_code`) is refused: its
-        decisions so far were trained by that code.
+        by other code (:func:`training_code`) is refused: its decisions so far were trained
+        by that code.
     restart : bool
         Discard an unfinished run of ``config`` in ``out`` and start it again.
     progress : bool
