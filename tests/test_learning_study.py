@@ -161,3 +161,14 @@ def test_sac_goes_to_the_ppo_configuration_most_promising_on_validation(monkeypa
     sac = [c for c in learning_designs.configurations(with_sac) if c.algo == "sac"]
     assert [c.seed for c in sac] == [0, 1, 2] and {c.timesteps for c in sac} == {200_000}
     assert sac[0].milestones == (20_000, 100_000, 200_000)
+
+
+def test_a_run_is_scored_at_each_milestone_under_its_own_key():
+    """ftc-v1's runs keep their one selected model (the keys of the scores already kept);
+    a run with milestones is scored at each, the last its whole budget."""
+    first = learning_designs.configurations(learning_designs.FTC_V1)[0]
+    assert learning.model_keys(first) == {20_480: "sac-pid_smc-tuned/seed-0"}
+    real = learning_designs.configurations(learning_designs.FTC_V2)[0]
+    assert learning.model_keys(real) == {
+        budget: f"ppo-pid_smc-tuned-robust/seed-0@{budget}"
+        for budget in (20_000, 100_000, 300_000, 1_000_000)}
