@@ -634,5 +634,7 @@ def test_puma_evals_row_of_a_model_file_names_what_it_is(rl, tiny_model, capsys)
     path = tiny_model(AgentSpec("ppo", "pid_smc", "tuned", control_dt=0.01, action_limit=None))
     assert puma_eval.main(["--controllers", "pid", "--sac-model", str(path), "--duration",
                            "0.05", "--format", "json", "--quiet"]) == 0
-    rows = json.loads(capsys.readouterr().out)["controllers"]
-    assert [row["label"] for row in rows] == ["PID", "PPO+PID-SMC"]
+    table = json.loads(capsys.readouterr().out)
+    assert [row["label"] for row in table["controllers"]] == ["PID", "PPO+PID-SMC"]
+    # the caption's gain set is PID's; the learned row's gains are its base's, as trained
+    assert table["gains"] == "default; PPO+PID-SMC: base PID-SMC tuned, as trained"

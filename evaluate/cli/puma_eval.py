@@ -210,8 +210,10 @@ def _evaluate(argv: Sequence[str] | None, held: contextlib.ExitStack) -> int:
         if not results:
             return status
     summaries = summary.summarize(results, controllers)
+    # a learned row's gains are its base's, as trained: the caption says so beside the set's
+    own = "".join(f"; {s.label}: {s.own_gains}" for s in summaries if s.own_gains)
     context = {"scenario": scenario_label, "seed": args.seed, "episodes": len(study),
-               "gains": eval_options.gain_set_caption(args.gains, args.overrides)}
+               "gains": eval_options.gain_set_caption(args.gains, args.overrides) + own}
     if interrupted is not None:
         context["interrupted"] = interrupted
 

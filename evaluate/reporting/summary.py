@@ -150,8 +150,18 @@ class ControllerSummary:
     def label(self) -> str:
         """The row's display name: the controller's label, or what a learned model given by
         its file is (its algorithm and base law: :func:`agents.registry.describe`)."""
+        return self._description[0]
+
+    @property
+    def own_gains(self) -> str:
+        """What the row's gains are when the table's gain set does not say it: a learned
+        model's base and base gains, as trained (``""`` for every other row)."""
+        return self._description[1]
+
+    @property
+    def _description(self) -> tuple[str, str]:
         path = self.config.get("model_path")
-        return describe(self.controller, "", {} if path is None else {"model_path": path})[0]
+        return describe(self.controller, "", {} if path is None else {"model_path": path})
 
     @property
     def status(self) -> str:
